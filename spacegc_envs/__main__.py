@@ -1,0 +1,3 @@
+from spacegc_envs.cli import main
+
+raise SystemExit(main())

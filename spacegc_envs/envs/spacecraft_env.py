@@ -1,0 +1,300 @@
+"""The one environment class: a thrusting spacecraft flown to a target, for any :class:`Scenario`.
+
+Data flow of one step (each arrow one call in :meth:`SpacecraftGuidanceEnv.step`)::
+
+    action -> control (throttle, direction) -> integrator (dynamics + terminal events)
+           -> state -> observation, reward, termination
+
+The four registered environments (:mod:`spacegc_envs.envs.scenario_envs`) are this class with a
+scenario record; nothing else differs.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import heyoka as hy
+import numpy as np
+
+from spacegc_envs.dynamics import NonDimensionalConstants, make_integrator
+from spacegc_envs.envs.events import build_terminal_events
+from spacegc_envs.rewards import fuel_optimal_terminal_reward, time_optimal_terminal_reward
+from spacegc_envs.scenarios import Scenario, get_scenario
+from spacegc_envs.targets import make_target
+
+CONTROL_MODES = ("zoh",)
+# heyoka reports a terminal event i as the outcome -1 - i; its named outcomes are all below this.
+_TIME_LIMIT = int(hy.taylor_outcome.time_limit)
+# Actions may exceed the Box by this much (float32 round-off); beyond it they are refused.
+ACTION_BOUND_TOLERANCE = 1e-6
+# Below this norm the direction part of an action means "no thrust" for the step.
+ZERO_DIRECTION_NORM = 1e-9
+# Residual slack for position convergence on a sphere event, whose residual equals c_r by design.
+SPHERE_EVENT_SLACK = 1e-9
+
+
+class SpacecraftGuidanceEnv(gym.Env):
+    """A spacecraft guided to a target under a point-mass gravity field (see the scenario classes).
+
+    Arguments: ``scenario`` (a name or :class:`Scenario`), ``render_mode`` (``None`` or
+    ``"rgb_array"``), ``control_mode`` (``"zoh"``), ``observation_dtype`` (default float32),
+    ``integrator_tolerance`` (heyoka's ``tol``, default machine epsilon), and any field of
+    :class:`Scenario` as a keyword (``thrust_newton=...``, ``action_interval_s=...``,
+    ``time_of_flight_limit_s=...``, ...), validated when the environment is made.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}
+    default_scenario: ClassVar[str | None] = None
+
+    def __init__(
+        self,
+        scenario: str | Scenario | None = None,
+        *,
+        render_mode: str | None = None,
+        control_mode: str = "zoh",
+        observation_dtype: type = np.float32,
+        integrator_tolerance: float | None = None,
+        **scenario_options: Any,
+    ) -> None:
+        if scenario is None:
+            scenario = self.default_scenario
+        if scenario is None:
+            raise TypeError("SpacecraftGuidanceEnv needs a scenario (a name or a Scenario record)")
+        self.scenario = get_scenario(scenario).replace(**scenario_options)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode {render_mode!r} is not supported; use one of "
+                f"{self.metadata['render_modes']} or None"
+            )
+        if control_mode not in CONTROL_MODES:
+            raise ValueError(f"control_mode {control_mode!r} is unknown; use one of {CONTROL_MODES}")
+        dtype = np.dtype(observation_dtype)
+        if dtype.kind != "f":
+            raise ValueError(f"observation_dtype must be a floating type, got {dtype}")
+        self.render_mode = render_mode
+        self.control_mode = control_mode
+
+        s = self.scenario
+        self.units = s.units
+        self.constants = NonDimensionalConstants.of(s)
+        self._check_propellant_suffices()
+        u = self.units
+        self._target = make_target(
+            s.target_motion,
+            np.array(s.target_position_m) / u.length_m,
+            np.array(s.target_velocity_m_s) / u.velocity_m_s,
+        )
+        self.terminal_events = build_terminal_events(s, self._target)
+        self._integrator = make_integrator(
+            self.constants,
+            terminal_events=self.terminal_events.events,
+            tolerance=integrator_tolerance,
+        )
+        self._pars = self._integrator.pars
+        self._state = self._integrator.state
+        self._dimension = self.constants.dimension
+        self._initial_state = np.array(
+            [
+                *(np.array(s.initial_position_m) / u.length_m),
+                *(np.array(s.initial_velocity_m_s) / u.velocity_m_s),
+                1.0,
+            ][: self._dimension]
+        )
+
+        self._fuel_optimal = s.objective == "mass"
+        self._action_dim = 4 if self._fuel_optimal else 3
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(self._action_dim,), dtype=np.float32)
+        position_bound = s.escape_radius_m / u.length_m
+        low = [-position_bound] * 3 + [-np.inf] * 3 + [0.0]
+        high = [position_bound] * 3 + [np.inf] * 3 + [np.inf]
+        self.observation_space = gym.spaces.Box(
+            np.array(low[: self._dimension], dtype=dtype),
+            np.array(high[: self._dimension], dtype=dtype),
+            dtype=dtype,
+        )
+        self._observation_dtype = dtype
+        self._step_interval = s.action_interval_s / u.time_s
+        self._time_limit = s.time_of_flight_limit_s / u.time_s
+        self._step_limit = s.step_limit
+        self._time_reward_scale = u.time_s / s.objective_time_scale_s
+        self._exhaust_velocity_m_s = s.exhaust_velocity_m_s if s.has_mass else math.inf
+        self._needs_reset = True
+        self._steps = 0
+        self._trajectory: list[np.ndarray] = []
+
+    # ----------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start at the scenario's initial state, or at one given in ``options``.
+
+        ``options`` may hold ``initial_position_m``, ``initial_velocity_m_s`` (scenario frame) and
+        ``initial_mass_kg``; the uncertainty wrappers use them.
+        """
+        super().reset(seed=seed)
+        state = self._initial_state_from(options or {})
+        self._integrator.time = 0.0
+        self._state[:] = state
+        # A terminal event that fired last episode would otherwise stay in cooldown.
+        self._integrator.reset_cooldowns()
+        self._needs_reset = False
+        self._steps = 0
+        if self.render_mode is not None:
+            self._trajectory = [state.copy()]
+        return self._observation(), {"time_of_flight_s": 0.0}
+
+    def step(self, action):
+        if self._needs_reset:
+            raise RuntimeError(
+                "step() called on a finished episode (or before reset()); call reset() first"
+            )
+        self._set_control(action)
+        t0 = self._integrator.time
+        mass_before = self._state[6] if self._fuel_optimal else 1.0
+        t_next = min(t0 + self._step_interval, self._time_limit)
+        outcome = self._integrator.propagate_until(t_next)[0]
+        self._steps += 1
+        t1 = self._integrator.time
+        if self._fuel_optimal:
+            reward = self._exhaust_velocity_m_s * math.log(self._state[6] / mass_before)
+        else:
+            reward = -(t1 - t0) * self._time_reward_scale
+
+        end = self._episode_end(int(outcome), t1)
+        if self.render_mode is not None:
+            self._trajectory.append(self._state.copy())
+        observation = self._observation()
+        if end is None:
+            return observation, reward, False, False, {"time_of_flight_s": t1 * self.units.time_s}
+        self._needs_reset = True
+        info = self._final_info(end, t1)
+        reward += info["terminal_reward"]
+        terminated = end in self.terminal_events.outcomes
+        return observation, reward, terminated, not terminated, info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called with render_mode=None; make the env with render_mode='rgb_array'")
+            return None
+        from spacegc_envs.rendering import plot_trajectory
+
+        return plot_trajectory(self.scenario, np.array(self._trajectory), self._target)
+
+    # ----------------------------------------------------------------------------------------
+    def _set_control(self, action) -> None:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (self._action_dim,):
+            raise ValueError(
+                f"action must have shape ({self._action_dim},) for scenario "
+                f"{self.scenario.name!r}, got shape {a.shape}"
+            )
+        values = a.tolist()
+        for v in values:
+            # This comparison is False for NaN as well as for out-of-range values.
+            if not (-1.0 - ACTION_BOUND_TOLERANCE <= v <= 1.0 + ACTION_BOUND_TOLERANCE):
+                raise ValueError(f"action {values} has a component outside [-1, 1] or not finite")
+        if self._fuel_optimal:
+            throttle = min(max(0.5 * (values[0] + 1.0), 0.0), 1.0)
+            dx, dy, dz = values[1:]
+        else:
+            throttle = 1.0
+            dx, dy, dz = values
+        norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+        pars = self._pars
+        if norm < ZERO_DIRECTION_NORM:
+            pars[0] = 0.0
+            pars[1] = 1.0
+            pars[2] = pars[3] = 0.0
+        else:
+            pars[0] = throttle
+            pars[1] = dx / norm
+            pars[2] = dy / norm
+            pars[3] = dz / norm
+
+    def _observation(self) -> np.ndarray:
+        return self._state.astype(self._observation_dtype)
+
+    def _episode_end(self, outcome: int, t: float) -> str | None:
+        """The outcome that ends the episode after this step, or ``None``."""
+        if outcome != _TIME_LIMIT:
+            if -len(self.terminal_events.outcomes) <= outcome < 0:
+                return self.terminal_events.outcomes[-outcome - 1]
+            raise RuntimeError(
+                f"the integration failed (heyoka outcome {outcome}) at t = "
+                f"{t * self.units.time_s} s with state {self._state.tolist()}"
+            )
+        if t >= self._time_limit:
+            return "time_limit"
+        if self._steps >= self._step_limit:
+            return "step_limit"
+        return None
+
+    def _final_info(self, outcome: str, t: float) -> dict[str, Any]:
+        s, u = self.scenario, self.units
+        position, velocity = self._state[:3], self._state[3:6]
+        target_r, target_v = self._target.state_at(t)
+        e_r = float(np.linalg.norm(position - target_r)) * u.length_m
+        e_v = float(np.linalg.norm(velocity - target_v)) * u.velocity_m_s
+        mass_kg = float(self._state[6]) * u.mass_kg if self._fuel_optimal else u.mass_kg
+        slack = 1.0 + SPHERE_EVENT_SLACK
+        converged_position = e_r <= s.convergence_position_m * slack
+        info: dict[str, Any] = {
+            "outcome": outcome,
+            "time_of_flight_s": t * u.time_s,
+            "steps": self._steps,
+            "position_error_m": e_r,
+            "velocity_error_m_s": e_v,
+            "mass_kg": mass_kg,
+            "mass_used_kg": s.mass_kg - mass_kg,
+            "final_mass_fraction": mass_kg / s.mass_kg,
+            "converged_position": converged_position,
+            "converged": converged_position and e_v <= s.convergence_velocity_m_s,
+        }
+        if self._fuel_optimal:
+            lambert = fuel_optimal_terminal_reward(
+                s, self._target, t, position.copy(), velocity.copy(), mass_kg
+            )
+            info["terminal_reward"] = lambert.reward_m_s
+            info["lambert_delta_v_m_s"] = (lambert.delta_v_1_m_s, lambert.delta_v_2_m_s)
+            info["lambert_arc_duration_s"] = lambert.arc_duration_s
+        else:
+            info["terminal_reward"] = time_optimal_terminal_reward(
+                e_r, e_v, s.convergence_position_m, s.convergence_velocity_m_s
+            )
+        return info
+
+    def _initial_state_from(self, options: dict[str, Any]) -> np.ndarray:
+        known = {"initial_position_m", "initial_velocity_m_s", "initial_mass_kg"}
+        unknown = sorted(set(options) - known)
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; known options are {sorted(known)}")
+        u = self.units
+        state = self._initial_state.copy()
+        for key, start, scale in (
+            ("initial_position_m", 0, u.length_m),
+            ("initial_velocity_m_s", 3, u.velocity_m_s),
+        ):
+            if key in options:
+                value = np.asarray(options[key], dtype=float)
+                if value.shape != (3,) or not np.all(np.isfinite(value)):
+                    raise ValueError(f"reset option {key} must be 3 finite numbers, got {options[key]!r}")
+                state[start : start + 3] = value / scale
+        if "initial_mass_kg" in options:
+            mass = float(options["initial_mass_kg"])
+            if not self._fuel_optimal:
+                raise ValueError(f"scenario {self.scenario.name!r} has no mass state")
+            if not (math.isfinite(mass) and mass > 0):
+                raise ValueError(f"initial_mass_kg must be positive, got {mass!r}")
+            state[6] = mass / u.mass_kg
+        return state
+
+    def _check_propellant_suffices(self) -> None:
+        c = self.constants
+        if c.mass_flow is not None:
+            remaining = 1.0 - c.mass_flow * self.scenario.time_of_flight_limit_s / self.units.time_s
+            if remaining <= 0.05:
+                raise ValueError(
+                    f"scenario {self.scenario.name!r}: at full throttle the mass would fall to "
+                    f"{remaining:.3g} m0 within time_of_flight_limit_s="
+                    f"{self.scenario.time_of_flight_limit_s!r}; shorten it or lower thrust_newton"
+                )

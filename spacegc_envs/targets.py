@@ -1,0 +1,97 @@
+"""Where the target is at time t: fixed in the scenario frame, or moving on a Kepler ellipse.
+
+A target gives its state as numbers (for rewards and ``info``) and its position as a heyoka
+expression of time (for the rendezvous event), both from the same orbital elements, so that the
+event and the residuals it reports agree. Non-dimensional units (mu = 1).
+"""
+
+from __future__ import annotations
+
+import math
+
+import heyoka as hy
+import numpy as np
+
+
+class FixedTarget:
+    """A target at rest in the scenario frame (the rotating frames' targets)."""
+
+    def __init__(self, position, velocity) -> None:
+        self.position = np.array(position, dtype=float)
+        self.velocity = np.array(velocity, dtype=float)
+
+    def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        return self.position, self.velocity
+
+    def position_expression(self, time: hy.expression) -> tuple[hy.expression, ...]:
+        return tuple(hy.expression(float(c)) for c in self.position)
+
+
+class KeplerTarget:
+    """A target on the Kepler ellipse through ``(position, velocity)`` at t = 0, mu = 1.
+
+    Position at time t: E = kepE(e, M0 + n t), r = a (cos E - e) P + a sqrt(1 - e^2) sin E Q, with
+    P, Q the perifocal unit vectors; heyoka's ``kepE`` makes this an expression of time.
+    """
+
+    def __init__(self, position, velocity) -> None:
+        r = np.array(position, dtype=float)
+        v = np.array(velocity, dtype=float)
+        rn = float(np.linalg.norm(r))
+        h = np.cross(r, v)
+        eccentricity_vector = np.cross(v, h) - r / rn
+        e = float(np.linalg.norm(eccentricity_vector))
+        a = 1.0 / (2.0 / rn - float(v @ v))
+        if not (0.0 < e < 1.0) or a <= 0.0:
+            raise ValueError(f"a Kepler target must be on an ellipse with e > 0; got e={e!r}, a={a!r}")
+        p_hat = eccentricity_vector / e
+        q_hat = np.cross(h / np.linalg.norm(h), p_hat)
+        # Eccentric anomaly at t = 0 from the position in the perifocal frame.
+        b = a * math.sqrt(1.0 - e * e)
+        e0 = math.atan2(float(r @ q_hat) / b, float(r @ p_hat) / a + e)
+        self.semi_major_axis = a
+        self.eccentricity = e
+        self.mean_motion = a**-1.5
+        self.mean_anomaly_0 = e0 - e * math.sin(e0)
+        self.p_hat = p_hat
+        self.q_hat = q_hat
+        self._b = b
+
+    def _eccentric_anomaly(self, t: float) -> float:
+        e = self.eccentricity
+        mean = math.remainder(self.mean_anomaly_0 + self.mean_motion * t, 2 * math.pi)
+        big_e = mean + e * math.sin(mean) / (1.0 - math.sin(mean + e) + math.sin(mean))
+        for _ in range(50):
+            f = big_e - e * math.sin(big_e) - mean
+            step = f / (1.0 - e * math.cos(big_e))
+            big_e -= step
+            if abs(step) < 1e-15:
+                break
+        return big_e
+
+    def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        big_e = self._eccentric_anomaly(t)
+        a, e, b = self.semi_major_axis, self.eccentricity, self._b
+        cos_e, sin_e = math.cos(big_e), math.sin(big_e)
+        edot = self.mean_motion / (1.0 - e * cos_e)
+        position = a * (cos_e - e) * self.p_hat + b * sin_e * self.q_hat
+        velocity = -a * sin_e * edot * self.p_hat + b * cos_e * edot * self.q_hat
+        return position, velocity
+
+    def position_expression(self, time: hy.expression) -> tuple[hy.expression, ...]:
+        big_e = hy.kepE(
+            hy.expression(self.eccentricity), self.mean_anomaly_0 + self.mean_motion * time
+        )
+        along_p = self.semi_major_axis * (hy.cos(big_e) - self.eccentricity)
+        along_q = self._b * hy.sin(big_e)
+        return tuple(
+            along_p * float(self.p_hat[k]) + along_q * float(self.q_hat[k]) for k in range(3)
+        )
+
+
+def make_target(motion: str, position, velocity) -> FixedTarget | KeplerTarget:
+    if motion == "fixed":
+        return FixedTarget(position, velocity)
+    if motion == "kepler":
+        return KeplerTarget(position, velocity)
+    raise ValueError(f"unknown target motion {motion!r}; expected 'fixed' or 'kepler'")
