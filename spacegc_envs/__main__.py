@@ -1,3 +1,6 @@
+"""``python -m spacegc_envs``: the command line (see :mod:`spacegc_envs.cli`)."""
+
 from spacegc_envs.cli import main
 
-raise SystemExit(main())
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -96,7 +96,12 @@ class Scenario:
     crash_radius_m: float | None
     escape_radius_m: float
     length_unit_m: float
-    max_episode_steps: int | None = None  # None: enough steps to reach time_of_flight_limit_s
+    # The reference optimum (indirect solution; see SPEC.md and the README for its source).
+    reference_time_of_flight_s: float
+    reference_final_mass_fraction: float
+    # None: as many steps as reach time_of_flight_limit_s. (Not named max_episode_steps, which
+    # gymnasium.make takes for its own TimeLimit wrapper.)
+    episode_step_limit: int | None = None
     # Lambert-arc terminal reward: dt_L = alpha * c_v * m / T_max for each alpha in the grid.
     lambert_alpha_grid: tuple[float, ...] = field(default=(0.05, 0.1, 0.2))
 
@@ -122,8 +127,8 @@ class Scenario:
 
     @property
     def step_limit(self) -> int:
-        if self.max_episode_steps is not None:
-            return self.max_episode_steps
+        if self.episode_step_limit is not None:
+            return self.episode_step_limit
         return math.ceil(self.time_of_flight_limit_s / self.action_interval_s - 1e-9)
 
     def replace(self, **changes) -> Scenario:
@@ -157,6 +162,8 @@ def _validate(s: Scenario) -> None:
         "objective_time_scale_s",
         "escape_radius_m",
         "length_unit_m",
+        "reference_time_of_flight_s",
+        "reference_final_mass_fraction",
     ):
         positive(name)
     positive("isp_s", allow_inf=True)
@@ -186,11 +193,12 @@ def _validate(s: Scenario) -> None:
         raise ValueError(
             f"scenario {s.name!r}: crash_radius_m must be in (0, escape_radius_m), got {s.crash_radius_m!r}"
         )
-    if s.max_episode_steps is not None and (
-        not isinstance(s.max_episode_steps, int) or s.max_episode_steps < 1
+    if s.episode_step_limit is not None and (
+        not isinstance(s.episode_step_limit, int) or s.episode_step_limit < 1
     ):
         raise ValueError(
-            f"scenario {s.name!r}: max_episode_steps must be a positive int, got {s.max_episode_steps!r}"
+            f"scenario {s.name!r}: episode_step_limit must be a positive int, "
+            f"got {s.episode_step_limit!r}"
         )
     if not s.lambert_alpha_grid or not all(0 < a <= 1 for a in s.lambert_alpha_grid):
         raise ValueError(
@@ -252,6 +260,8 @@ GTOC11 = Scenario(
     crash_radius_m=0.1 * ASTRONOMICAL_UNIT_M,
     escape_radius_m=10 * ASTRONOMICAL_UNIT_M,
     length_unit_m=ASTRONOMICAL_UNIT_M,
+    reference_time_of_flight_s=4.6194 * YEAR_S,  # paper, reproduced (SPEC: 4.61939 yr)
+    reference_final_mass_fraction=1.0,
 )
 
 EARTH_MARS = Scenario(
@@ -290,6 +300,8 @@ EARTH_MARS = Scenario(
     crash_radius_m=0.1 * ASTRONOMICAL_UNIT_M,
     escape_radius_m=5 * ASTRONOMICAL_UNIT_M,
     length_unit_m=ASTRONOMICAL_UNIT_M,
+    reference_time_of_flight_s=348.79 * DAY_S,
+    reference_final_mass_fraction=0.6279,  # SPEC's indirect solve with the moving target
 )
 
 _PSYCHE_OMEGA_RAD_S = 4.159558822e-4
@@ -322,6 +334,8 @@ PSYCHE = Scenario(
     crash_radius_m=None,  # the surface event ends the episode first
     escape_radius_m=1_000e3,
     length_unit_m=100e3,
+    reference_time_of_flight_s=0.822918 * 3600.0,
+    reference_final_mass_fraction=0.944064,  # SPEC's indirect solve at 80 N (paper 0.944029)
 )
 
 _67P_OMEGA_RAD_S = 1.367705706e-4
@@ -352,6 +366,9 @@ COMET_67P = Scenario(
     crash_radius_m=None,
     escape_radius_m=50e3,
     length_unit_m=1e3,
+    reference_time_of_flight_s=15.857123 * 3600.0,
+    # SPEC: the paper's local optimum is 0.997805; a better one, 0.998878, exists at this time.
+    reference_final_mass_fraction=0.998878,
 )
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (GTOC11, EARTH_MARS, PSYCHE, COMET_67P)}

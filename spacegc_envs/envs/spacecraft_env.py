@@ -107,8 +107,10 @@ class SpacecraftGuidanceEnv(gym.Env):
         self._action_dim = 4 if self._fuel_optimal else 3
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(self._action_dim,), dtype=np.float32)
         position_bound = s.escape_radius_m / u.length_m
-        low = [-position_bound] * 3 + [-np.inf] * 3 + [0.0]
-        high = [position_bound] * 3 + [np.inf] * 3 + [np.inf]
+        speed_bound = self._speed_bound()
+        # Mass up to 2 m0: initial-condition errors may start an episode heavier than nominal.
+        low = [-position_bound] * 3 + [-speed_bound] * 3 + [0.0]
+        high = [position_bound] * 3 + [speed_bound] * 3 + [2.0]
         self.observation_space = gym.spaces.Box(
             np.array(low[: self._dimension], dtype=dtype),
             np.array(high[: self._dimension], dtype=dtype),
@@ -287,6 +289,24 @@ class SpacecraftGuidanceEnv(gym.Env):
                 raise ValueError(f"initial_mass_kg must be positive, got {mass!r}")
             state[6] = mass / u.mass_kg
         return state
+
+    def _speed_bound(self) -> float:
+        """A speed no trajectory within the scenario's limits reaches (non-dimensional).
+
+        Twice the initial speed plus the escape speed at the closest approach allowed (the crash
+        radius, or a tenth of the target's distance for the landings) plus the engine's whole
+        delta-v over the time limit.
+        """
+        s, c = self.scenario, self.constants
+        closest = (s.crash_radius_m or 0.1 * float(np.linalg.norm(s.target_position_m)))
+        escape_speed = math.sqrt(2.0 * self.units.length_m / closest)
+        t_limit = s.time_of_flight_limit_s / self.units.time_s
+        if c.mass_flow is None:
+            delta_v = c.thrust_acceleration * t_limit
+        else:
+            delta_v = -c.thrust_acceleration / c.mass_flow * math.log(1.0 - c.mass_flow * t_limit)
+        initial_speed = float(np.linalg.norm(s.initial_velocity_m_s)) / self.units.velocity_m_s
+        return 2.0 * (initial_speed + escape_speed + delta_v)
 
     def _check_propellant_suffices(self) -> None:
         c = self.constants
