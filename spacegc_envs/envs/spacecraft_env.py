@@ -69,7 +69,9 @@ class SpacecraftGuidanceEnv(gym.Env):
                 f"{self.metadata['render_modes']} or None"
             )
         if control_mode not in CONTROL_MODES:
-            raise ValueError(f"control_mode {control_mode!r} is unknown; use one of {CONTROL_MODES}")
+            raise ValueError(
+                f"control_mode {control_mode!r} is unknown; use one of {CONTROL_MODES}"
+            )
         dtype = np.dtype(observation_dtype)
         if dtype.kind != "f":
             raise ValueError(f"observation_dtype must be a floating type, got {dtype}")
@@ -125,6 +127,8 @@ class SpacecraftGuidanceEnv(gym.Env):
         self._needs_reset = True
         self._steps = 0
         self._trajectory: list[np.ndarray] = []
+        self._engine_on = True
+        self._thrust_error = (0.0, 0.0, 0.0)
 
     # ----------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -141,6 +145,8 @@ class SpacecraftGuidanceEnv(gym.Env):
         self._integrator.reset_cooldowns()
         self._needs_reset = False
         self._steps = 0
+        self._engine_on = True
+        self._thrust_error = (0.0, 0.0, 0.0)
         if self.render_mode is not None:
             self._trajectory = [state.copy()]
         return self._observation(), {"time_of_flight_s": 0.0}
@@ -176,11 +182,29 @@ class SpacecraftGuidanceEnv(gym.Env):
 
     def render(self):
         if self.render_mode is None:
-            gym.logger.warn("render() called with render_mode=None; make the env with render_mode='rgb_array'")
+            gym.logger.warn(
+                "render() called with render_mode=None; make the env with render_mode='rgb_array'"
+            )
             return None
         from spacegc_envs.rendering import plot_trajectory
 
         return plot_trajectory(self.scenario, np.array(self._trajectory), self._target)
+
+    def set_actuator_error(
+        self, *, engine_on: bool = True, thrust_error: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    ) -> None:
+        """Actuator faults applied from the next step on, until changed (or until reset).
+
+        ``engine_on=False`` is a thrust outage: no thrust and no mass flow. ``thrust_error`` is a
+        thrust-execution error relative to the commanded thrust: the applied thrust vector is
+        ``alpha T_max (u + thrust_error)`` while the mass flow follows the commanded throttle.
+        Used by the uncertainty wrappers (missed thrust, thrust execution error).
+        """
+        error = tuple(float(c) for c in thrust_error)
+        if len(error) != 3 or not all(math.isfinite(c) for c in error):
+            raise ValueError(f"thrust_error must be 3 finite numbers, got {thrust_error!r}")
+        self._engine_on = bool(engine_on)
+        self._thrust_error = error
 
     # ----------------------------------------------------------------------------------------
     def _set_control(self, action) -> None:
@@ -203,15 +227,16 @@ class SpacecraftGuidanceEnv(gym.Env):
             dx, dy, dz = values
         norm = math.sqrt(dx * dx + dy * dy + dz * dz)
         pars = self._pars
-        if norm < ZERO_DIRECTION_NORM:
+        if norm < ZERO_DIRECTION_NORM or not self._engine_on:
             pars[0] = 0.0
             pars[1] = 1.0
             pars[2] = pars[3] = 0.0
         else:
+            ex, ey, ez = self._thrust_error
             pars[0] = throttle
-            pars[1] = dx / norm
-            pars[2] = dy / norm
-            pars[3] = dz / norm
+            pars[1] = dx / norm + ex
+            pars[2] = dy / norm + ey
+            pars[3] = dz / norm + ez
 
     def _observation(self) -> np.ndarray:
         return self._state.astype(self._observation_dtype)
@@ -269,7 +294,9 @@ class SpacecraftGuidanceEnv(gym.Env):
         known = {"initial_position_m", "initial_velocity_m_s", "initial_mass_kg"}
         unknown = sorted(set(options) - known)
         if unknown:
-            raise ValueError(f"unknown reset option(s) {unknown}; known options are {sorted(known)}")
+            raise ValueError(
+                f"unknown reset option(s) {unknown}; known options are {sorted(known)}"
+            )
         u = self.units
         state = self._initial_state.copy()
         for key, start, scale in (
@@ -279,7 +306,9 @@ class SpacecraftGuidanceEnv(gym.Env):
             if key in options:
                 value = np.asarray(options[key], dtype=float)
                 if value.shape != (3,) or not np.all(np.isfinite(value)):
-                    raise ValueError(f"reset option {key} must be 3 finite numbers, got {options[key]!r}")
+                    raise ValueError(
+                        f"reset option {key} must be 3 finite numbers, got {options[key]!r}"
+                    )
                 state[start : start + 3] = value / scale
         if "initial_mass_kg" in options:
             mass = float(options["initial_mass_kg"])
@@ -298,7 +327,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         delta-v over the time limit.
         """
         s, c = self.scenario, self.constants
-        closest = (s.crash_radius_m or 0.1 * float(np.linalg.norm(s.target_position_m)))
+        closest = s.crash_radius_m or 0.1 * float(np.linalg.norm(s.target_position_m))
         escape_speed = math.sqrt(2.0 * self.units.length_m / closest)
         t_limit = s.time_of_flight_limit_s / self.units.time_s
         if c.mass_flow is None:
