@@ -111,9 +111,9 @@ def compare_with_scipy(env_id: str, n_steps: int) -> tuple[float, float]:
     while done < n_steps:
         action = rng.uniform(-1, 1, size=env.action_space.shape).astype(np.float32)
         state, t0 = env._state.copy(), env._integrator.time
-        env._set_control(action)
-        throttle, direction = float(env._pars[0]), np.array(env._pars[1:4])
         t1 = min(t0 + env._step_interval, env._time_limit)
+        env._control.apply(np.asarray(action, dtype=float), t1 - t0)
+        throttle, direction = float(env._pars[0]), np.array(env._pars[1:4])
         start = time.perf_counter()
         y, _ = scipy_step.step(state, t0, t1, throttle, direction)
         elapsed += time.perf_counter() - start
@@ -134,8 +134,12 @@ def main() -> None:
         f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.processor() or '?'}; "
         f"Python {platform.python_version()}; numpy {np.__version__}; gymnasium {gym.__version__}"
     )
-    print(f"command: python benchmarks/step_speed.py --steps {args.steps} --scipy-steps {args.scipy_steps}\n")
-    print("| environment | us/step (gymnasium.make) | episodes | us/step scipy DOP853 | ratio | max rel. diff |")
+    print(
+        f"command: python benchmarks/step_speed.py --steps {args.steps} --scipy-steps {args.scipy_steps}\n"
+    )
+    print(
+        "| environment | us/step (gymnasium.make) | episodes | us/step scipy DOP853 | ratio | max rel. diff |"
+    )
     print("|---|---|---|---|---|---|")
     for env_id in spacegc_envs.env_ids():
         ours, episodes = time_gymnasium_steps(env_id, args.steps)

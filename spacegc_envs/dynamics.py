@@ -26,6 +26,14 @@ from spacegc_envs.scenarios import Scenario
 
 STATE_NAMES = ("x", "y", "z", "vx", "vy", "vz", "m")
 
+# Integrators built in this process: lets tests assert that weight updates do not recompile.
+_builds = 0
+
+
+def integrator_build_count() -> int:
+    """How many integrators :func:`make_integrator` has built (compiled) in this process."""
+    return _builds
+
 
 @dataclass(frozen=True)
 class NonDimensionalConstants:
@@ -41,7 +49,10 @@ class NonDimensionalConstants:
         mass_flow = None
         if scenario.has_mass:
             mass_flow = (
-                scenario.thrust_newton / scenario.exhaust_velocity_m_s * units.time_s / units.mass_kg
+                scenario.thrust_newton
+                / scenario.exhaust_velocity_m_s
+                * units.time_s
+                / units.mass_kg
             )
         return cls(
             omega=scenario.rotation_rate_rad_s * units.time_s,
@@ -108,6 +119,7 @@ def make_integrator(
     The initial state is a placeholder on a unit circular orbit; environments set time and state at
     each reset and reuse the integrator (it is compiled once).
     """
+    global _builds
     if throttle is None or direction is None:
         throttle, direction = zoh_control()
     system = equations_of_motion(constants, throttle, direction)
@@ -117,6 +129,7 @@ def make_integrator(
         if not (0 < tolerance < 1) or not math.isfinite(tolerance):
             raise ValueError(f"tolerance must be in (0, 1), got {tolerance!r}")
         kwargs["tol"] = tolerance
+    _builds += 1
     return hy.taylor_adaptive(
         system,
         placeholder,

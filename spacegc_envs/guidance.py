@@ -42,13 +42,17 @@ class ZemZevGuidance:
     ) -> None:
         self.scenario = scenario
         units = scenario.units
-        tof_s = scenario.reference_time_of_flight_s if time_of_flight_s is None else time_of_flight_s
+        tof_s = (
+            scenario.reference_time_of_flight_s if time_of_flight_s is None else time_of_flight_s
+        )
         if not (math.isfinite(tof_s) and tof_s > 0):
             raise ValueError(f"time_of_flight_s must be positive, got {tof_s!r}")
         self._t_final = tof_s / units.time_s
         self._min_time_to_go = min_time_to_go_fraction * self._t_final
         self._omega = scenario.rotation_rate_rad_s * units.time_s
-        self._thrust_acceleration = scenario.thrust_newton / (units.mass_kg * units.acceleration_m_s2)
+        self._thrust_acceleration = scenario.thrust_newton / (
+            units.mass_kg * units.acceleration_m_s2
+        )
         self._fuel_optimal = scenario.objective == "mass"
         self._time_to_go_grid = np.geomspace(self._min_time_to_go, 3 * self._t_final, 60)
         from spacegc_envs.targets import make_target

@@ -104,7 +104,9 @@ def _compose(description: str, frame: str, length: str, objective: str, **fields
         _OBSERVATION.format(size=7 if fuel else 6, length=length, frame=frame, mass_row=mass_row),
         _REWARD_MASS if fuel else _REWARD_TIME.format(t_scale=fields.pop("t_scale")),
         "## Starting State\n\n" + fields.pop("start"),
-        _EPISODE_END.format(**{k: fields[k] for k in ("event", "crash", "escape", "limit", "c_r", "c_v")}),
+        _EPISODE_END.format(
+            **{k: fields[k] for k in ("event", "crash", "escape", "limit", "c_r", "c_v")}
+        ),
         _ARGUMENTS.format(env_id=fields["env_id"], dt=fields["dt"]),
         fields["example"],
     ]

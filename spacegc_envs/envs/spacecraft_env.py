@@ -19,18 +19,15 @@ import heyoka as hy
 import numpy as np
 
 from spacegc_envs.dynamics import NonDimensionalConstants, make_integrator
+from spacegc_envs.envs.control_modes import IntegratedPolicy, make_control_mode
 from spacegc_envs.envs.events import build_terminal_events
+from spacegc_envs.gcnet import GCNet
 from spacegc_envs.rewards import fuel_optimal_terminal_reward, time_optimal_terminal_reward
 from spacegc_envs.scenarios import Scenario, get_scenario
 from spacegc_envs.targets import make_target
 
-CONTROL_MODES = ("zoh",)
 # heyoka reports a terminal event i as the outcome -1 - i; its named outcomes are all below this.
 _TIME_LIMIT = int(hy.taylor_outcome.time_limit)
-# Actions may exceed the Box by this much (float32 round-off); beyond it they are refused.
-ACTION_BOUND_TOLERANCE = 1e-6
-# Below this norm the direction part of an action means "no thrust" for the step.
-ZERO_DIRECTION_NORM = 1e-9
 # Residual slack for position convergence on a sphere event, whose residual equals c_r by design.
 SPHERE_EVENT_SLACK = 1e-9
 
@@ -39,7 +36,11 @@ class SpacecraftGuidanceEnv(gym.Env):
     """A spacecraft guided to a target under a point-mass gravity field (see the scenario classes).
 
     Arguments: ``scenario`` (a name or :class:`Scenario`), ``render_mode`` (``None`` or
-    ``"rgb_array"``), ``control_mode`` (``"zoh"``), ``observation_dtype`` (default float32),
+    ``"rgb_array"``), ``control_mode`` (``"zoh"``, ``"integrated"`` or ``"impulsive"``: see
+    :mod:`spacegc_envs.envs.control_modes`), ``network`` and ``network_parameters`` (the
+    integrated mode's :class:`~spacegc_envs.gcnet.GCNet` and its flat weights or torch module;
+    default the paper's RL architecture with deterministic initial weights), ``observation_dtype``
+    (default float32),
     ``integrator_tolerance`` (heyoka's ``tol``, default machine epsilon), and any field of
     :class:`Scenario` as a keyword (``thrust_newton=...``, ``action_interval_s=...``,
     ``time_of_flight_limit_s=...``, ...), validated when the environment is made.
@@ -54,6 +55,8 @@ class SpacecraftGuidanceEnv(gym.Env):
         *,
         render_mode: str | None = None,
         control_mode: str = "zoh",
+        network: GCNet | None = None,
+        network_parameters=None,
         observation_dtype: type = np.float32,
         integrator_tolerance: float | None = None,
         **scenario_options: Any,
@@ -67,10 +70,6 @@ class SpacecraftGuidanceEnv(gym.Env):
             raise ValueError(
                 f"render_mode {render_mode!r} is not supported; use one of "
                 f"{self.metadata['render_modes']} or None"
-            )
-        if control_mode not in CONTROL_MODES:
-            raise ValueError(
-                f"control_mode {control_mode!r} is unknown; use one of {CONTROL_MODES}"
             )
         dtype = np.dtype(observation_dtype)
         if dtype.kind != "f":
@@ -88,12 +87,23 @@ class SpacecraftGuidanceEnv(gym.Env):
             np.array(s.target_position_m) / u.length_m,
             np.array(s.target_velocity_m_s) / u.velocity_m_s,
         )
+        self._fuel_optimal = s.objective == "mass"
+        self._control = make_control_mode(
+            control_mode, self.constants, self._fuel_optimal, network, network_parameters
+        )
         self.terminal_events = build_terminal_events(s, self._target)
+        throttle, direction = self._control.expressions()
         self._integrator = make_integrator(
             self.constants,
+            throttle=throttle,
+            direction=direction,
             terminal_events=self.terminal_events.events,
             tolerance=integrator_tolerance,
+            # A network in the right-hand side is thousands of operations: compact mode compiles
+            # it in about a second (non-compact: 90 s cold); see the README's benchmark.
+            compact_mode=self._control.name == "integrated",
         )
+        self._control.bind(self._integrator)
         self._pars = self._integrator.pars
         self._state = self._integrator.state
         self._dimension = self.constants.dimension
@@ -105,7 +115,6 @@ class SpacecraftGuidanceEnv(gym.Env):
             ][: self._dimension]
         )
 
-        self._fuel_optimal = s.objective == "mass"
         self._action_dim = 4 if self._fuel_optimal else 3
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(self._action_dim,), dtype=np.float32)
         position_bound = s.escape_radius_m / u.length_m
@@ -127,8 +136,6 @@ class SpacecraftGuidanceEnv(gym.Env):
         self._needs_reset = True
         self._steps = 0
         self._trajectory: list[np.ndarray] = []
-        self._engine_on = True
-        self._thrust_error = (0.0, 0.0, 0.0)
 
     # ----------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -145,8 +152,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         self._integrator.reset_cooldowns()
         self._needs_reset = False
         self._steps = 0
-        self._engine_on = True
-        self._thrust_error = (0.0, 0.0, 0.0)
+        self._control.set_actuator_error(True, (0.0, 0.0, 0.0))
         if self.render_mode is not None:
             self._trajectory = [state.copy()]
         return self._observation(), {"time_of_flight_s": 0.0}
@@ -156,10 +162,11 @@ class SpacecraftGuidanceEnv(gym.Env):
             raise RuntimeError(
                 "step() called on a finished episode (or before reset()); call reset() first"
             )
-        self._set_control(action)
+        action = self._validated_action(action)
         t0 = self._integrator.time
         mass_before = self._state[6] if self._fuel_optimal else 1.0
         t_next = min(t0 + self._step_interval, self._time_limit)
+        self._control.apply(action, t_next - t0)
         outcome = self._integrator.propagate_until(t_next)[0]
         self._steps += 1
         t1 = self._integrator.time
@@ -198,45 +205,45 @@ class SpacecraftGuidanceEnv(gym.Env):
         ``engine_on=False`` is a thrust outage: no thrust and no mass flow. ``thrust_error`` is a
         thrust-execution error relative to the commanded thrust: the applied thrust vector is
         ``alpha T_max (u + thrust_error)`` while the mass flow follows the commanded throttle.
-        Used by the uncertainty wrappers (missed thrust, thrust execution error).
+        Works in every control mode; the uncertainty wrappers use it.
         """
         error = tuple(float(c) for c in thrust_error)
         if len(error) != 3 or not all(math.isfinite(c) for c in error):
             raise ValueError(f"thrust_error must be 3 finite numbers, got {thrust_error!r}")
-        self._engine_on = bool(engine_on)
-        self._thrust_error = error
+        self._control.set_actuator_error(bool(engine_on), error)
+
+    def set_network_parameters(self, parameters) -> None:
+        """Load G&CNET weights (a flat array in torch ``parameters()`` order, or a torch module)
+        into the integrated-mode integrator, without recompiling. Callable through Gymnasium
+        vector envs (``envs.call("set_network_parameters", w)``) and SB3 ``env_method``."""
+        if not isinstance(self._control, IntegratedPolicy):
+            raise RuntimeError(
+                f"set_network_parameters needs control_mode='integrated', not {self.control_mode!r}"
+            )
+        self._control.set_network_parameters(parameters)
+
+    def network_parameters(self) -> np.ndarray:
+        """A copy of the integrated-mode network's flat parameters."""
+        if not isinstance(self._control, IntegratedPolicy):
+            raise RuntimeError(f"control_mode {self.control_mode!r} has no network")
+        return self._control.network_parameters()
+
+    def network_action(self, observation=None) -> np.ndarray:
+        """The integrated-mode network's action (its mean) at ``observation`` (default: now)."""
+        if not isinstance(self._control, IntegratedPolicy):
+            raise RuntimeError(f"control_mode {self.control_mode!r} has no network")
+        state = self._state[: self._dimension] if observation is None else observation
+        return self._control.mean_action(np.asarray(state, dtype=np.float64))
 
     # ----------------------------------------------------------------------------------------
-    def _set_control(self, action) -> None:
+    def _validated_action(self, action) -> np.ndarray:
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (self._action_dim,):
             raise ValueError(
                 f"action must have shape ({self._action_dim},) for scenario "
                 f"{self.scenario.name!r}, got shape {a.shape}"
             )
-        values = a.tolist()
-        for v in values:
-            # This comparison is False for NaN as well as for out-of-range values.
-            if not (-1.0 - ACTION_BOUND_TOLERANCE <= v <= 1.0 + ACTION_BOUND_TOLERANCE):
-                raise ValueError(f"action {values} has a component outside [-1, 1] or not finite")
-        if self._fuel_optimal:
-            throttle = min(max(0.5 * (values[0] + 1.0), 0.0), 1.0)
-            dx, dy, dz = values[1:]
-        else:
-            throttle = 1.0
-            dx, dy, dz = values
-        norm = math.sqrt(dx * dx + dy * dy + dz * dz)
-        pars = self._pars
-        if norm < ZERO_DIRECTION_NORM or not self._engine_on:
-            pars[0] = 0.0
-            pars[1] = 1.0
-            pars[2] = pars[3] = 0.0
-        else:
-            ex, ey, ez = self._thrust_error
-            pars[0] = throttle
-            pars[1] = dx / norm + ex
-            pars[2] = dy / norm + ey
-            pars[3] = dz / norm + ez
+        return a
 
     def _observation(self) -> np.ndarray:
         return self._state.astype(self._observation_dtype)

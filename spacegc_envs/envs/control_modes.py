@@ -1,0 +1,217 @@
+"""How an action becomes the control inside the integrator: one class per control mode.
+
+==============  ==========================================================================
+mode            what one step does with the action a_i, taken at the state x_i
+==============  ==========================================================================
+``zoh``         holds the control of a_i constant over the step (zero-order hold)
+``integrated``  integrates the G&CNET u_NN(x(t)) inside the equations of motion and holds only
+                the exploration perturbation a_i - u_NN(x_i) (the paper's Eq. "IntegrateRHS"),
+                so the control is continuous in the step and a deterministic policy
+                (a_i = u_NN(x_i)) flies the pure network
+``impulsive``   applies a_i as an impulse at the start of the step, bounded by T_max dt / m
+                (Sims-Flanagan-like, as in Zavoli and Federici's Earth-Mars problem), then coasts
+==============  ==========================================================================
+
+The action's meaning is the same in every mode (see :mod:`spacegc_envs.control`). Each mode gives
+the integrator its control expressions once, at construction, and sets runtime parameters (and,
+for impulses, the state) at each step: the integrator is compiled once per environment.
+
+Actuator faults (:meth:`ControlMode.set_actuator_error`) act in every mode: an outage sets the
+engine factor to 0; a thrust-execution error adds a relative vector to the thrust direction.
+"""
+
+from __future__ import annotations
+
+import math
+
+import heyoka as hy
+import numpy as np
+
+from spacegc_envs import control
+from spacegc_envs.dynamics import NonDimensionalConstants, state_variables
+from spacegc_envs.gcnet import GCNet, flat_parameters
+
+
+class ControlMode:
+    """Base class: the control expressions and the per-step parameter updates of one mode."""
+
+    name: str = ""
+
+    def __init__(self, constants: NonDimensionalConstants, fuel_optimal: bool) -> None:
+        self.constants = constants
+        self.fuel_optimal = fuel_optimal
+        self.action_dim = 4 if fuel_optimal else 3
+        self.engine_on = True
+        self.thrust_error = (0.0, 0.0, 0.0)
+
+    def expressions(self):
+        """``(throttle, (ux, uy, uz))`` heyoka expressions for the equations of motion."""
+        raise NotImplementedError
+
+    def parameter_count(self) -> int:
+        raise NotImplementedError
+
+    def bind(self, integrator) -> None:
+        """Keep the integrator's parameter and state views (called once, after compiling)."""
+        self.pars = integrator.pars
+        self.state = integrator.state
+
+    def apply(self, action: np.ndarray, step_duration: float) -> None:
+        """Set the integrator up for one step of ``action`` taken at the current state."""
+        raise NotImplementedError
+
+    def set_actuator_error(self, engine_on: bool, thrust_error: tuple[float, float, float]) -> None:
+        self.engine_on = engine_on
+        self.thrust_error = thrust_error
+
+
+class ZeroOrderHold(ControlMode):
+    """Parameters ``[throttle, ux, uy, uz]`` held for the step."""
+
+    name = "zoh"
+
+    def expressions(self):
+        return hy.par[0], (hy.par[1], hy.par[2], hy.par[3])
+
+    def parameter_count(self) -> int:
+        return 4
+
+    def apply(self, action, step_duration) -> None:
+        throttle, (ux, uy, uz) = control.action_to_control(action, self.fuel_optimal)
+        pars = self.pars
+        if throttle == 0.0 or not self.engine_on:
+            pars[0] = 0.0
+            pars[1], pars[2], pars[3] = 1.0, 0.0, 0.0
+            return
+        ex, ey, ez = self.thrust_error
+        pars[0] = throttle
+        pars[1], pars[2], pars[3] = ux + ex, uy + ey, uz + ez
+
+
+class IntegratedPolicy(ControlMode):
+    """The network in the right-hand side; parameters ``[delta (n_a), engine, error (3), weights]``.
+
+    The held perturbation lives in the network's pre-activation space: the control is
+    ``tanh(z(x) + delta)`` mapped as an action, with ``delta = atanh(a_i) - z(x_i)``. At x_i it
+    equals a_i exactly; everywhere it stays inside the action box, so the throttle is in
+    (0, 1) and the direction a unit vector at every instant, and the right-hand side stays smooth
+    (no clipping). Actions are first pulled inside [-1 + 1e-9, 1 - 1e-9] so atanh is finite.
+    """
+
+    name = "integrated"
+    ACTION_MARGIN = 1e-9
+
+    def __init__(self, constants, fuel_optimal, network: GCNet | None, network_parameters) -> None:
+        super().__init__(constants, fuel_optimal)
+        n_inputs = constants.dimension
+        if network is None:
+            network = GCNet.for_rl(n_inputs, self.action_dim)
+        if (network.n_inputs, network.n_outputs) != (n_inputs, self.action_dim):
+            raise ValueError(
+                f"the network maps {network.n_inputs} inputs to {network.n_outputs} outputs; this "
+                f"environment needs {n_inputs} -> {self.action_dim}"
+            )
+        if network.output_activation != "tanh":
+            raise ValueError("integrated mode needs a network with a tanh output (the action box)")
+        self.network = network
+        self._weights_offset = self.action_dim + 4
+        self._initial_weights = network.validate_parameters(
+            network.initial_parameters()
+            if network_parameters is None
+            else flat_parameters(network_parameters)
+        )
+
+    def expressions(self):
+        net, n_a = self.network, self.action_dim
+        z = net.heyoka_outputs(
+            state_variables(self.constants.dimension), self._weights_offset, pre_activation=True
+        )
+        outputs = [hy.tanh(z[k] + hy.par[k]) for k in range(n_a)]
+        throttle, direction = control.control_expressions(outputs, self.fuel_optimal)
+        engine = hy.par[n_a]
+        error = (hy.par[n_a + 1], hy.par[n_a + 2], hy.par[n_a + 3])
+        return engine * throttle, tuple(d + e for d, e in zip(direction, error, strict=True))
+
+    def parameter_count(self) -> int:
+        return self._weights_offset + self.network.n_parameters
+
+    def bind(self, integrator) -> None:
+        super().bind(integrator)
+        self.set_network_parameters(self._initial_weights)
+
+    def set_network_parameters(self, flat) -> None:
+        weights = self.network.validate_parameters(flat_parameters(flat))
+        self.pars[self._weights_offset :] = weights
+        # The per-step mean uses the same numbers as the integrator: a copy split into layers.
+        self._layers = self.network.unflatten(weights.copy())
+
+    def network_parameters(self) -> np.ndarray:
+        return np.array(self.pars[self._weights_offset :])
+
+    def mean_action(self, observation_state: np.ndarray) -> np.ndarray:
+        """The network's action (mean) at a non-dimensional state."""
+        return self.network.numpy_forward_layers(observation_state, self._layers)
+
+    def apply(self, action, step_duration) -> None:
+        n_a = self.action_dim
+        z = self.network.numpy_forward_layers(
+            self.state[: self.constants.dimension], self._layers, pre_activation=True
+        ).tolist()
+        bound = 1.0 - self.ACTION_MARGIN
+        pars = self.pars
+        for k in range(n_a):
+            pars[k] = math.atanh(min(max(float(action[k]), -bound), bound)) - z[k]
+        pars[n_a] = 1.0 if self.engine_on else 0.0
+        pars[n_a + 1], pars[n_a + 2], pars[n_a + 3] = self.thrust_error
+
+
+class Impulsive(ControlMode):
+    """An impulse of up to T_max dt / m along the action's direction at the step's start, then a coast."""
+
+    name = "impulsive"
+
+    def expressions(self):
+        return hy.expression(0.0), (hy.expression(1.0), hy.expression(0.0), hy.expression(0.0))
+
+    def parameter_count(self) -> int:
+        return 0
+
+    def apply(self, action, step_duration) -> None:
+        throttle, (ux, uy, uz) = control.action_to_control(action, self.fuel_optimal)
+        if throttle == 0.0 or not self.engine_on:
+            return
+        c, state = self.constants, self.state
+        mass = state[6] if c.mass_flow is not None else 1.0
+        # The delta-v the engine could deliver over the step at the current mass.
+        delta_v = throttle * c.thrust_acceleration * step_duration / mass
+        ex, ey, ez = self.thrust_error
+        state[3] += delta_v * (ux + ex)
+        state[4] += delta_v * (uy + ey)
+        state[5] += delta_v * (uz + ez)
+        if c.mass_flow is not None:
+            exhaust_velocity = c.thrust_acceleration / c.mass_flow
+            state[6] = mass * math.exp(-delta_v / exhaust_velocity)
+
+
+def make_control_mode(
+    name: str,
+    constants: NonDimensionalConstants,
+    fuel_optimal: bool,
+    network: GCNet | None = None,
+    network_parameters=None,
+) -> ControlMode:
+    if name == "zoh":
+        mode: ControlMode = ZeroOrderHold(constants, fuel_optimal)
+    elif name == "integrated":
+        return IntegratedPolicy(constants, fuel_optimal, network, network_parameters)
+    elif name == "impulsive":
+        mode = Impulsive(constants, fuel_optimal)
+    else:
+        raise ValueError(
+            f"control_mode {name!r} is unknown; use one of ('zoh', 'integrated', 'impulsive')"
+        )
+    if network is not None or network_parameters is not None:
+        raise ValueError(
+            f"network and network_parameters apply to control_mode='integrated' only, not {name!r}"
+        )
+    return mode

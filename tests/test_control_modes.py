@@ -1,0 +1,202 @@
+"""Integrated-policy and impulsive modes: the network in the equations of motion, weight updates."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import spacegc_envs  # noqa: F401
+from spacegc_envs.dynamics import integrator_build_count
+from spacegc_envs.gcnet import GCNet
+
+INTERPLANETARY = ["SpaceGC/GTOC11-v0", "SpaceGC/EarthMars-v0"]
+
+
+def deterministic_episode(env, n_steps=10_000):
+    """States after each step when the action is the network's own mean (no exploration)."""
+    env.reset(seed=0)
+    states = [env.unwrapped._state.copy()]
+    times = [0.0]
+    for _ in range(n_steps):
+        action = env.unwrapped.network_action()
+        *_, terminated, truncated, info = env.step(action)
+        states.append(env.unwrapped._state.copy())
+        times.append(env.unwrapped._integrator.time)
+        if terminated or truncated:
+            break
+    return np.array(times), np.array(states), info
+
+
+def numpy_closed_loop_rhs(env):
+    """The same closed loop, written independently: numpy network, textbook vector dynamics."""
+    u = env.unwrapped
+    net, flat, c = u._control.network, u.network_parameters(), u.constants
+    fuel = u._fuel_optimal
+    w = np.array([0.0, 0.0, c.omega])
+
+    def rhs(t, s):
+        out = net.numpy_forward(s[: c.dimension], flat)
+        throttle = (out[0] + 1) / 2 if fuel else 1.0
+        direction = out[1:] if fuel else out
+        direction = direction / np.linalg.norm(direction)
+        r, v = s[:3], s[3:6]
+        mass = s[6] if fuel else 1.0
+        a = -r / np.linalg.norm(r) ** 3 - 2 * np.cross(w, v) - np.cross(w, np.cross(w, r))
+        a = a + c.thrust_acceleration * throttle / mass * direction
+        result = [*v, *a]
+        if fuel:
+            result.append(-c.mass_flow * throttle)
+        return result
+
+    return rhs
+
+
+@pytest.mark.parametrize("env_id", INTERPLANETARY)
+def test_integrated_mode_matches_scipy_with_a_numpy_network(env_id):
+    env = gym.make(env_id, control_mode="integrated", episode_step_limit=12)
+    times, states, _ = deterministic_episode(env)
+    assert len(times) >= 10
+    solution = solve_ivp(
+        numpy_closed_loop_rhs(env),
+        (0.0, times[-1]),
+        states[0],
+        method="DOP853",
+        rtol=1e-12,
+        atol=1e-14,
+        t_eval=times,
+    )
+    scale = np.abs(states).max(axis=0)
+    np.testing.assert_allclose(solution.y.T / scale, states / scale, rtol=0, atol=1e-8)
+    # The network steers: the run differs from a coast by far more than the tolerance.
+    assert np.abs(states[-1] - states[0]).max() > 1e-3 * scale.max()
+
+
+def test_zoh_with_the_network_mean_converges_to_integrated_mode():
+    horizon_s = 240 * 86400.0
+    integrated = gym.make(
+        "SpaceGC/EarthMars-v0", control_mode="integrated", time_of_flight_limit_s=horizon_s
+    )
+    _, reference, _ = deterministic_episode(integrated)
+    flat = integrated.unwrapped.network_parameters()
+    errors = []
+    for interval_days in (16.0, 8.0, 4.0, 2.0, 1.0):
+        env = gym.make(
+            "SpaceGC/EarthMars-v0",
+            time_of_flight_limit_s=horizon_s,
+            action_interval_s=interval_days * 86400.0,
+        )
+        net = GCNet.for_rl(7, 4)
+        obs, _ = env.reset(seed=0)
+        while True:
+            state = env.unwrapped._state.copy()
+            *_, terminated, truncated, _ = env.step(net.numpy_forward(state, flat))
+            if terminated or truncated:
+                break
+        errors.append(np.abs(env.unwrapped._state[:3] - reference[-1][:3]).max())
+    # First-order convergence: halving the interval roughly halves the error.
+    ratios = np.array(errors[:-1]) / np.array(errors[1:])
+    assert np.all(ratios > 1.6), (errors, ratios)
+    assert errors[-1] < errors[0] / 10
+
+
+def test_weight_updates_take_effect_without_recompiling_and_match_a_fresh_env():
+    env = gym.make("SpaceGC/EarthMars-v0", control_mode="integrated")
+    net = GCNet.for_rl(7, 4)
+    new_weights = net.initial_parameters(seed=42)
+    _, before, _ = deterministic_episode(env, 5)
+
+    builds = integrator_build_count()
+    start = time.perf_counter()
+    env.unwrapped.set_network_parameters(new_weights)
+    elapsed = time.perf_counter() - start
+    assert integrator_build_count() == builds  # no new integrator, no compilation
+    assert elapsed < 0.01
+
+    _, after, _ = deterministic_episode(env, 5)
+    fresh = gym.make(
+        "SpaceGC/EarthMars-v0", control_mode="integrated", network_parameters=new_weights
+    )
+    _, expected, _ = deterministic_episode(fresh, 5)
+    assert after.tobytes() == expected.tobytes()
+    assert np.abs(after - before).max() > 1e-6  # the update changed the trajectory
+
+
+def test_weights_from_a_torch_module():
+    torch = pytest.importorskip("torch")
+    net = GCNet.for_rl(6, 3)
+    module = net.torch_module()
+    with torch.no_grad():
+        for p in module.parameters():
+            p.mul_(1.1)
+    env = gym.make("SpaceGC/GTOC11-v0", control_mode="integrated")
+    env.unwrapped.set_network_parameters(module)
+    obs, _ = env.reset(seed=0)
+    with torch.no_grad():
+        expected = module(torch.as_tensor(obs, dtype=torch.float64)).numpy()
+    np.testing.assert_allclose(env.unwrapped.network_action(), expected, rtol=0, atol=1e-6)
+
+
+def test_weight_updates_through_gymnasium_and_sb3_vector_envs():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    net = GCNet.for_rl(6, 3)
+    weights = net.initial_parameters(seed=7)
+    vector = gym.make_vec(
+        "SpaceGC/GTOC11-v0", num_envs=2, vectorization_mode="sync", control_mode="integrated"
+    )
+    vector.call("set_network_parameters", weights)
+    for flat in vector.call("network_parameters"):
+        np.testing.assert_array_equal(flat, weights)
+
+    sb3 = DummyVecEnv([lambda: gym.make("SpaceGC/GTOC11-v0", control_mode="integrated")] * 2)
+    sb3.env_method("set_network_parameters", weights)
+    for flat in sb3.env_method("network_parameters"):
+        np.testing.assert_array_equal(flat, weights)
+
+
+@pytest.mark.parametrize(
+    "bad, message", [(np.zeros(3), "2500 parameters"), (np.full(2500, np.inf), "not finite")]
+)
+def test_bad_network_parameters_get_a_clear_error(bad, message):
+    env = gym.make("SpaceGC/EarthMars-v0", control_mode="integrated")
+    with pytest.raises(ValueError, match=message):
+        env.unwrapped.set_network_parameters(bad)
+    with pytest.raises(ValueError, match=message):
+        gym.make("SpaceGC/EarthMars-v0", control_mode="integrated", network_parameters=bad)
+
+
+def test_network_options_are_refused_outside_integrated_mode():
+    with pytest.raises(ValueError, match="integrated"):
+        gym.make("SpaceGC/EarthMars-v0", network_parameters=np.zeros(2500))
+    with pytest.raises(RuntimeError, match="integrated"):
+        gym.make("SpaceGC/EarthMars-v0").unwrapped.set_network_parameters(np.zeros(2500))
+
+
+def test_integrated_control_stays_in_bounds_for_extreme_actions():
+    env = gym.make("SpaceGC/EarthMars-v0", control_mode="integrated", episode_step_limit=3)
+    env.reset(seed=0)
+    for action in ([1.0, 1.0, -1.0, 1.0], [-1.0, 0.0, 0.0, 1.0]):
+        _, reward, *_ = env.step(np.array(action, dtype=np.float32))
+        assert math.isfinite(reward)
+    mass_fraction = env.unwrapped._state[6]
+    assert 0 < mass_fraction < 1
+
+
+def test_impulsive_step_applies_the_bounded_delta_v_and_the_rocket_equation():
+    env = gym.make("SpaceGC/EarthMars-v0", control_mode="impulsive")
+    env.reset(seed=0)
+    u = env.unwrapped
+    v0 = u._state[3:6].copy()
+    _, reward, *_ = env.step(np.array([1.0, 0.0, 1.0, 0.0], dtype=np.float32))
+    s = u.scenario
+    dv_max_m_s = s.thrust_newton * s.action_interval_s / s.mass_kg
+    # The impulse is along +y at the start; the coast that follows changes v by gravity only,
+    # so check the mass (rocket equation) and the reward, which is minus the delta-v.
+    assert -reward == pytest.approx(dv_max_m_s, rel=1e-12)
+    assert u._state[6] == pytest.approx(math.exp(-dv_max_m_s / s.exhaust_velocity_m_s), rel=1e-12)
+    assert not np.array_equal(u._state[3:6], v0)

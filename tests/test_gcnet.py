@@ -1,0 +1,71 @@
+"""The G&CNET definition: torch, heyoka and numpy evaluations of the same weights agree."""
+
+from __future__ import annotations
+
+import heyoka as hy
+import numpy as np
+import pytest
+
+from spacegc_envs.gcnet import GCNet, flat_parameters
+
+torch = pytest.importorskip("torch")
+
+NETWORKS = [
+    GCNet.for_rl(6, 3),
+    GCNet.for_rl(7, 4),
+    GCNet.for_bc(7, 4),
+    GCNet(7, 4, (16, 8), "tanh", "linear"),
+]
+
+
+def test_parameter_counts_are_the_papers():
+    assert GCNet.for_rl(6, 3).n_parameters == 2435
+    assert GCNet.for_rl(7, 4).n_parameters == 2500
+
+
+@pytest.mark.parametrize("net", NETWORKS, ids=lambda n: f"{n.hidden_activation}-{n.n_inputs}")
+def test_torch_heyoka_and_numpy_agree_to_1e12(net):
+    rng = np.random.default_rng(3)
+    flat = net.initial_parameters(seed=5) * 1.5  # larger than init: a less trivial network
+    inputs = rng.normal(size=(64, net.n_inputs))
+
+    ours = net.numpy_forward(inputs, flat)
+    module = net.torch_module(flat)
+    with torch.no_grad():
+        theirs = module(torch.as_tensor(inputs)).numpy()
+    variables = hy.make_vars(*[f"x{i}" for i in range(net.n_inputs)])
+    compiled = hy.cfunc(net.heyoka_outputs(variables), list(variables), compact_mode=True)
+    heyoka_out = np.array([compiled(row, pars=flat) for row in inputs])
+
+    scale = np.abs(ours).max()
+    assert scale > 0.05  # the outputs are not trivially zero
+    np.testing.assert_allclose(theirs, ours, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(heyoka_out, ours, rtol=0, atol=1e-12 * scale)
+
+
+def test_flat_layout_is_torch_parameters_order():
+    net = GCNet.for_rl(7, 4)
+    module = net.torch_module()
+    for p in module.parameters():
+        torch.nn.init.normal_(p)
+    flat = flat_parameters(module)
+    assert flat.shape == (net.n_parameters,)
+    first_weight = next(iter(module.parameters())).detach().numpy()
+    np.testing.assert_array_equal(net.unflatten(flat)[0][0], first_weight)
+    # Round trip through a fresh module.
+    other = net.torch_module(flat)
+    np.testing.assert_array_equal(flat_parameters(other), flat)
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [(np.zeros(10), "2500 parameters"), (np.full(2500, np.nan), "not finite")],
+)
+def test_bad_parameters_get_a_clear_error(bad, message):
+    with pytest.raises(ValueError, match=message):
+        GCNet.for_rl(7, 4).validate_parameters(bad)
+
+
+def test_relu_is_refused_with_the_reason():
+    with pytest.raises(ValueError, match="smooth"):
+        GCNet(6, 3, (32,), "relu")
