@@ -24,6 +24,7 @@ which would differ by up to 2e-9); it is accurate for pre-activations below ~700
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -79,16 +80,19 @@ class GCNet:
         return (self.n_inputs, *self.hidden_sizes, self.n_outputs)
 
     @property
+    def layer_shapes(self) -> list[tuple[int, int]]:
+        """``(n_in, n_out)`` of each linear layer."""
+        return list(itertools.pairwise(self.layer_sizes))
+
+    @property
     def n_parameters(self) -> int:
-        sizes = self.layer_sizes
-        return sum((a + 1) * b for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+        return sum((n_in + 1) * n_out for n_in, n_out in self.layer_shapes)
 
     def unflatten(self, flat: Sequence[float] | np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """``[(W_k, b_k), ...]`` views of a validated flat parameter vector."""
         flat = self.validate_parameters(flat)
         layers, offset = [], 0
-        sizes = self.layer_sizes
-        for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
+        for n_in, n_out in self.layer_shapes:
             weights = flat[offset : offset + n_in * n_out].reshape(n_out, n_in)
             offset += n_in * n_out
             layers.append((weights, flat[offset : offset + n_out]))
@@ -112,8 +116,7 @@ class GCNet:
         or SIREN's (first layer +-1/fan_in, others +-sqrt(6/fan_in)/omega_0) for sine networks."""
         rng = np.random.default_rng(seed)
         parts = []
-        sizes = self.layer_sizes
-        for k, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+        for k, (n_in, n_out) in enumerate(self.layer_shapes):
             bound = 1.0 / math.sqrt(n_in)
             weight_bound = bound
             if self.hidden_activation == "sine":
@@ -154,7 +157,7 @@ class GCNet:
         index = parameter_offset
         sizes = self.layer_sizes
         last = len(sizes) - 2
-        for k, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+        for k, (n_in, n_out) in enumerate(self.layer_shapes):
             weight_base, bias_base = index, index + n_in * n_out
             index = bias_base + n_out
             z = [
@@ -190,7 +193,7 @@ class GCNet:
         hidden = {"softplus": Softplus, "tanh": nn.Tanh, "sine": lambda: Sine(self.sine_frequency)}
         layers: list = []
         sizes = self.layer_sizes
-        for k, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+        for k, (n_in, n_out) in enumerate(self.layer_shapes):
             layers.append(nn.Linear(n_in, n_out, dtype=torch.float64))
             if k < len(sizes) - 2:
                 layers.append(hidden[self.hidden_activation]())

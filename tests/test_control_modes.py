@@ -91,7 +91,7 @@ def test_zoh_with_the_network_mean_converges_to_integrated_mode():
             action_interval_s=interval_days * 86400.0,
         )
         net = GCNet.for_rl(7, 4)
-        obs, _ = env.reset(seed=0)
+        env.reset(seed=0)
         while True:
             state = env.unwrapped._state.copy()
             *_, terminated, truncated, _ = env.step(net.numpy_forward(state, flat))
