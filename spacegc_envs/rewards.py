@@ -40,8 +40,13 @@ def time_optimal_terminal_reward(
     )
 
 
-def lambert_penalty(dv_m_s: float, dv_max_m_s: float) -> float:
-    return (1.0 + math.log(max(dv_m_s / dv_max_m_s, 1.0))) * dv_m_s
+def lambert_penalty(
+    dv_m_s: float, mass_kg: float, thrust_newton: float, duration_s: float
+) -> float:
+    """(1 + log max(dv / dv_max, 1)) dv with dv_max = T dt / m, written without dividing by the
+    mass, which underflows to 0 after an impossible first impulse (then dv_max is infinite)."""
+    ratio = dv_m_s * mass_kg / (thrust_newton * duration_s)
+    return (1.0 + math.log(max(ratio, 1.0))) * dv_m_s
 
 
 @dataclass(frozen=True)
@@ -69,21 +74,22 @@ def fuel_optimal_terminal_reward(
     units = scenario.units
     omega = scenario.rotation_rate_rad_s * units.time_s
     r1, v1 = astro.rotating_to_inertial(position, velocity, t, omega)
-    plane_normal = np.cross(r1, v1)
+    # The arc keeps the spacecraft's sense of motion: its angular momentum r1 x v1.
+    (x, y, z), (vx, vy, vz) = r1.tolist(), v1.tolist()
+    plane_normal = (y * vz - z * vy, z * vx - x * vz, x * vy - y * vx)
     best: LambertTerminalReward | None = None
     for alpha in scenario.lambert_alpha_grid:
-        duration_s = (
-            alpha * scenario.convergence_velocity_m_s * mass_kg / scenario.thrust_newton
-        )
+        duration_s = alpha * scenario.convergence_velocity_m_s * mass_kg / scenario.thrust_newton
         duration = duration_s / units.time_s
         target_r, target_v = target.state_at(t + duration)
         r2, v2 = astro.rotating_to_inertial(target_r, target_v, t + duration, omega)
         dv1, dv2 = astro.lambert_delta_v(r1, v1, r2, v2, duration, 1.0, plane_normal=plane_normal)
         dv1_m_s, dv2_m_s = dv1 * units.velocity_m_s, dv2 * units.velocity_m_s
         mass_2_kg = mass_kg * math.exp(-dv1_m_s / scenario.exhaust_velocity_m_s)
-        reward = -lambert_penalty(
-            dv1_m_s, scenario.thrust_newton * duration_s / mass_kg
-        ) - lambert_penalty(dv2_m_s, scenario.thrust_newton * duration_s / mass_2_kg)
+        thrust = scenario.thrust_newton
+        reward = -lambert_penalty(dv1_m_s, mass_kg, thrust, duration_s) - lambert_penalty(
+            dv2_m_s, mass_2_kg, thrust, duration_s
+        )
         if best is None or reward > best.reward_m_s:
             best = LambertTerminalReward(reward, dv1_m_s, dv2_m_s, duration_s)
     assert best is not None  # the grid is validated non-empty

@@ -188,8 +188,8 @@ for 348.79 days is m_f/m0 = 0.6279 (SPEC.md; the paper's 0.6039 was not reproduc
 >>> obs.shape
 (7,)
 >>> obs, reward, terminated, truncated, info = env.step(np.array([1.0, 0.0, 1.0, 0.0]))
->>> round(-reward, 2)  # full thrust for 8.72 days: the delta-v used, m/s
-377.4
+>>> round(-reward, 2)  # 8.72 days at full thrust: c log(m0 / m1), the delta-v used [m/s]
+380.36
 """,
     )
 

@@ -41,7 +41,9 @@ class SpacecraftGuidanceEnv(gym.Env):
     integrated mode's :class:`~spacegc_envs.gcnet.GCNet` and its flat weights or torch module;
     default the paper's RL architecture with deterministic initial weights), ``observation_dtype``
     (default float32),
-    ``integrator_tolerance`` (heyoka's ``tol``, default machine epsilon), and any field of
+    ``integrator_tolerance`` (heyoka's ``tol``, default machine epsilon),
+    ``integrator_compact_mode`` (heyoka's compact mode; default on in integrated mode only: it
+    compiles a network in ~1 s instead of ~90 s, for slower steps), and any field of
     :class:`Scenario` as a keyword (``thrust_newton=...``, ``action_interval_s=...``,
     ``time_of_flight_limit_s=...``, ...), validated when the environment is made.
     """
@@ -59,6 +61,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         network_parameters=None,
         observation_dtype: type = np.float32,
         integrator_tolerance: float | None = None,
+        integrator_compact_mode: bool | None = None,
         **scenario_options: Any,
     ) -> None:
         if scenario is None:
@@ -101,7 +104,11 @@ class SpacecraftGuidanceEnv(gym.Env):
             tolerance=integrator_tolerance,
             # A network in the right-hand side is thousands of operations: compact mode compiles
             # it in about a second (non-compact: 90 s cold); see the README's benchmark.
-            compact_mode=self._control.name == "integrated",
+            compact_mode=(
+                self._control.name == "integrated"
+                if integrator_compact_mode is None
+                else bool(integrator_compact_mode)
+            ),
         )
         self._control.bind(self._integrator)
         self._pars = self._integrator.pars

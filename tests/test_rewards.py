@@ -1,0 +1,118 @@
+"""The paper's terminal rewards: the time-optimal log form and the Lambert-arc fuel form, the
+latter checked against lamberthub (an independent Lambert solver) with the frame change by hand."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from spacegc_envs.rewards import fuel_optimal_terminal_reward, time_optimal_terminal_reward
+from spacegc_envs.scenarios import EARTH_MARS, PSYCHE
+from spacegc_envs.targets import FixedTarget, KeplerTarget
+
+lamberthub = pytest.importorskip("lamberthub")
+
+
+@pytest.mark.parametrize(
+    "e_r, e_v, expected",
+    [
+        (0.5, 0.5, 0.0),  # converged: no penalty
+        (2.0, 0.1, -math.log(2.0)),
+        (1.0, 3.0, -math.log(3.0)),
+        # Far away the velocity radius grows with the distance: c_v e_r / c_r.
+        (4.0, 8.0, -math.log(4.0) - math.log(2.0)),
+    ],
+)
+def test_time_optimal_terminal_reward(e_r, e_v, expected):
+    assert time_optimal_terminal_reward(e_r, e_v, 1.0, 1.0) == pytest.approx(expected, abs=1e-15)
+
+
+def reference_penalty(dv, mass, thrust, duration):
+    dv_max = thrust * duration / mass
+    return (1 + math.log(max(dv / dv_max, 1))) * dv
+
+
+def reference_lambert_reward(scenario, r1, v1, r2, v2, duration_s, mass):
+    """The r_x of one arc duration, with lamberthub's Izzo solver (prograde, short way)."""
+    u = scenario.units
+    v1_arc, v2_arc = lamberthub.izzo2015(
+        1.0, r1, r2, duration_s / u.time_s, prograde=True, atol=1e-12, rtol=1e-12
+    )
+    dv1 = np.linalg.norm(v1_arc - v1) * u.velocity_m_s
+    dv2 = np.linalg.norm(v2 - v2_arc) * u.velocity_m_s
+    mass_2 = mass * math.exp(-dv1 / scenario.exhaust_velocity_m_s)
+    reward = -reference_penalty(dv1, mass, scenario.thrust_newton, duration_s) - reference_penalty(
+        dv2, mass_2, scenario.thrust_newton, duration_s
+    )
+    return reward, dv1, dv2
+
+
+def test_earth_mars_lambert_reward_matches_lamberthub():
+    u = EARTH_MARS.units
+    target = KeplerTarget(
+        np.array(EARTH_MARS.target_position_m) / u.length_m,
+        np.array(EARTH_MARS.target_velocity_m_s) / u.velocity_m_s,
+    )
+    t = 330 * 86400.0 / u.time_s
+    mars_r, mars_v = target.state_at(t)
+    # A spacecraft 500,000 km from Mars, 800 m/s off its velocity, in Mars' orbital plane.
+    position = mars_r + np.array([3.0e-3, -1.0e-3, 0.0])
+    velocity = mars_v + np.array([0.0, 800.0, 0.0]) / u.velocity_m_s
+    mass = 640.0
+    ours = fuel_optimal_terminal_reward(EARTH_MARS, target, t, position, velocity, mass)
+    candidates = []
+    for alpha in EARTH_MARS.lambert_alpha_grid:
+        duration_s = alpha * EARTH_MARS.convergence_velocity_m_s * mass / EARTH_MARS.thrust_newton
+        r2, v2 = target.state_at(t + duration_s / u.time_s)
+        candidates.append(
+            (
+                *reference_lambert_reward(EARTH_MARS, position, velocity, r2, v2, duration_s, mass),
+                duration_s,
+            )
+        )
+    best = max(candidates, key=lambda c: c[0])
+    assert ours.reward_m_s == pytest.approx(best[0], rel=1e-9)
+    assert ours.delta_v_1_m_s == pytest.approx(best[1], rel=1e-9)
+    assert ours.delta_v_2_m_s == pytest.approx(best[2], rel=1e-9)
+    assert ours.arc_duration_s == best[3]
+    assert ours.reward_m_s < -100.0  # a real penalty, not zero by accident
+
+
+def test_landing_lambert_reward_uses_the_inertial_frame():
+    u = PSYCHE.units
+    omega = PSYCHE.rotation_rate_rad_s * u.time_s
+    target = FixedTarget(np.array(PSYCHE.target_position_m) / u.length_m, np.zeros(3))
+    t = 2500.0 / u.time_s
+    position = target.position + np.array([1500.0, -800.0, 300.0]) / u.length_m
+    velocity = np.array([-10.0, 5.0, -3.0]) / u.velocity_m_s
+    mass = 335.0
+    ours = fuel_optimal_terminal_reward(PSYCHE, target, t, position, velocity, mass)
+
+    def to_inertial(r, v, time):
+        c, s = math.cos(omega * time), math.sin(omega * time)
+        rotation = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+        return rotation @ r, rotation @ (v + np.cross([0, 0, omega], r))
+
+    r1, v1 = to_inertial(position, velocity, t)
+    rewards = []
+    for alpha in PSYCHE.lambert_alpha_grid:
+        duration_s = alpha * PSYCHE.convergence_velocity_m_s * mass / PSYCHE.thrust_newton
+        r2, v2 = to_inertial(target.position, np.zeros(3), t + duration_s / u.time_s)
+        rewards.append(reference_lambert_reward(PSYCHE, r1, v1, r2, v2, duration_s, mass)[0])
+    assert ours.reward_m_s == pytest.approx(max(rewards), rel=1e-9)
+    assert ours.reward_m_s < -100.0
+
+
+def test_lambert_reward_is_finite_for_an_impossible_end_state():
+    """An episode ending 2 AU from Mars: the first impulse empties the tank; r_x stays finite."""
+    u = EARTH_MARS.units
+    target = KeplerTarget(
+        np.array(EARTH_MARS.target_position_m) / u.length_m,
+        np.array(EARTH_MARS.target_velocity_m_s) / u.velocity_m_s,
+    )
+    result = fuel_optimal_terminal_reward(
+        EARTH_MARS, target, 3.0, np.array([-1.0, 0.5, 0.0]), np.array([0.1, -1.0, 0.0]), 300.0
+    )
+    assert math.isfinite(result.reward_m_s) and result.reward_m_s < -1e6
