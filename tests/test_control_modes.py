@@ -200,3 +200,48 @@ def test_impulsive_step_applies_the_bounded_delta_v_and_the_rocket_equation():
     assert -reward == pytest.approx(dv_max_m_s, rel=1e-12)
     assert u._state[6] == pytest.approx(math.exp(-dv_max_m_s / s.exhaust_velocity_m_s), rel=1e-12)
     assert not np.array_equal(u._state[3:6], v0)
+
+
+def test_subprocess_vector_env_builds_integrated_envs_and_takes_weights():
+    """Each worker builds its own integrator (from heyoka's disk cache after the first compile)."""
+    net = GCNet.for_rl(6, 3)
+    weights = net.initial_parameters(seed=11)
+    vector = gym.make_vec(
+        "SpaceGC/GTOC11-v0",
+        num_envs=2,
+        vectorization_mode="async",
+        vector_kwargs={"context": "spawn"},
+        control_mode="integrated",
+    )
+    try:
+        vector.call("set_network_parameters", weights)
+        for flat in vector.call("network_parameters"):
+            np.testing.assert_array_equal(flat, weights)
+        obs, _ = vector.reset(seed=0)
+        means = vector.call("network_action")
+        obs, rewards, *_ = vector.step(np.array(means, dtype=np.float32))
+        assert obs.shape == (2, 6) and np.all(np.isfinite(rewards))
+        # Same seed and weights in both workers: the same step, bit for bit.
+        assert obs[0].tobytes() == obs[1].tobytes()
+    finally:
+        vector.close()
+
+
+@pytest.mark.parametrize("mode", ["integrated", "impulsive"])
+@pytest.mark.parametrize("env_id", INTERPLANETARY)
+def test_same_seed_same_actions_same_episode_in_every_mode(env_id, mode):
+    rng = np.random.default_rng(2)
+    runs = []
+    for _ in range(2):
+        env = gym.make(env_id, control_mode=mode)
+        obs, _ = env.reset(seed=0)
+        record = [obs.tobytes()]
+        actions = rng.uniform(-1, 1, size=(60, *env.action_space.shape)).astype(np.float32)
+        for action in actions:
+            obs, reward, terminated, truncated, _ = env.step(action)
+            record += [obs.tobytes(), np.float64(reward).tobytes()]
+            if terminated or truncated:
+                break
+        runs.append(b"".join(record))
+        rng = np.random.default_rng(2)
+    assert runs[0] == runs[1]
