@@ -56,6 +56,12 @@ class ControlMode:
         self.pars = integrator.pars
         self.state = integrator.state
 
+    def rebind(self, integrator) -> None:
+        """Move to another integrator of the same system (an event stage), parameters included."""
+        integrator.pars[:] = self.pars
+        self.pars = integrator.pars
+        self.state = integrator.state
+
     def apply(self, action: np.ndarray, step_duration: float) -> None:
         """Set the integrator up for one step of ``action`` taken at the current state."""
         raise NotImplementedError

@@ -20,7 +20,7 @@ import numpy as np
 
 from spacegc_envs.dynamics import NonDimensionalConstants, make_integrator
 from spacegc_envs.envs.control_modes import IntegratedPolicy, make_control_mode
-from spacegc_envs.envs.events import build_terminal_events
+from spacegc_envs.envs.events import STAGE_SWITCH_PREFIX, build_terminal_events
 from spacegc_envs.gcnet import GCNet
 from spacegc_envs.rewards import fuel_optimal_terminal_reward, time_optimal_terminal_reward
 from spacegc_envs.scenarios import Scenario, get_scenario
@@ -42,8 +42,9 @@ class SpacecraftGuidanceEnv(gym.Env):
     default the paper's RL architecture with deterministic initial weights), ``observation_dtype``
     (default float32),
     ``integrator_tolerance`` (heyoka's ``tol``, default machine epsilon),
-    ``integrator_compact_mode`` (heyoka's compact mode; default on in integrated mode only: it
-    compiles a network in ~1 s instead of ~90 s, for slower steps), and any field of
+    ``integrator_compact_mode`` (heyoka's compact mode; default on where a network is in the
+    equations, i.e. in integrated mode and in the landings' near-surface stage: it compiles a
+    network in ~1 s instead of minutes, for slower steps), and any field of
     :class:`Scenario` as a keyword (``thrust_newton=...``, ``action_interval_s=...``,
     ``time_of_flight_limit_s=...``, ...), validated when the environment is made.
     """
@@ -96,20 +97,27 @@ class SpacecraftGuidanceEnv(gym.Env):
         )
         self.terminal_events = build_terminal_events(s, self._target)
         throttle, direction = self._control.expressions()
-        self._integrator = make_integrator(
-            self.constants,
-            throttle=throttle,
-            direction=direction,
-            terminal_events=self.terminal_events.events,
-            tolerance=integrator_tolerance,
-            # A network in the right-hand side is thousands of operations: compact mode compiles
-            # it in about a second (non-compact: 90 s cold); see the README's benchmark.
-            compact_mode=(
-                self._control.name == "integrated"
-                if integrator_compact_mode is None
-                else bool(integrator_compact_mode)
-            ),
-        )
+        # One integrator per event stage (two for the landings, see envs/events.py), each
+        # compiled once. A network in the right-hand side is thousands of operations: compact
+        # mode compiles it in about a second (non-compact: 90 s cold); see the README.
+        integrated = self._control.name == "integrated"
+        self._integrators = [
+            make_integrator(
+                self.constants,
+                throttle=throttle,
+                direction=direction,
+                terminal_events=stage.events,
+                tolerance=integrator_tolerance,
+                compact_mode=(
+                    (integrated or stage.compact_mode)
+                    if integrator_compact_mode is None
+                    else bool(integrator_compact_mode)
+                ),
+            )
+            for stage in self.terminal_events.stages
+        ]
+        self._stage = 0
+        self._integrator = self._integrators[0]
         self._control.bind(self._integrator)
         self._pars = self._integrator.pars
         self._state = self._integrator.state
@@ -153,10 +161,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         """
         super().reset(seed=seed)
         state = self._initial_state_from(options or {})
-        self._integrator.time = 0.0
-        self._state[:] = state
-        # A terminal event that fired last episode would otherwise stay in cooldown.
-        self._integrator.reset_cooldowns()
+        self._enter_stage(self.terminal_events.stage_of(state[:3]), 0.0, state)
         self._needs_reset = False
         self._steps = 0
         self._control.set_actuator_error(True, (0.0, 0.0, 0.0))
@@ -174,7 +179,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         mass_before = self._state[6] if self._fuel_optimal else 1.0
         t_next = min(t0 + self._step_interval, self._time_limit)
         self._control.apply(action, t_next - t0)
-        outcome = self._integrator.propagate_until(t_next)[0]
+        outcome = self._propagate(t_next)
         self._steps += 1
         t1 = self._integrator.time
         if self._fuel_optimal:
@@ -182,7 +187,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         else:
             reward = -(t1 - t0) * self._time_reward_scale
 
-        end = self._episode_end(int(outcome), t1)
+        end = self._episode_end(outcome, t1)
         if self.render_mode is not None:
             self._trajectory.append(self._state.copy())
         observation = self._observation()
@@ -191,7 +196,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         self._needs_reset = True
         info = self._final_info(end, t1)
         reward += info["terminal_reward"]
-        terminated = end in self.terminal_events.outcomes
+        terminated = end in self.terminal_events.episode_outcomes
         return observation, reward, terminated, not terminated, info
 
     def render(self):
@@ -255,15 +260,44 @@ class SpacecraftGuidanceEnv(gym.Env):
     def _observation(self) -> np.ndarray:
         return self._state.astype(self._observation_dtype)
 
-    def _episode_end(self, outcome: int, t: float) -> str | None:
+    def _propagate(self, t_next: float) -> str | None:
+        """Integrate to ``t_next`` across stage hand-overs; the event that stopped it, or None."""
+        while True:
+            outcome = int(self._integrator.propagate_until(t_next)[0])
+            if outcome == _TIME_LIMIT:
+                return None
+            outcomes = self.terminal_events.stages[self._stage].outcomes
+            if not -len(outcomes) <= outcome < 0:
+                raise RuntimeError(
+                    f"the integration failed (heyoka outcome {outcome}) at t = "
+                    f"{self._integrator.time * self.units.time_s} s with state "
+                    f"{self._state.tolist()}"
+                )
+            name = outcomes[-outcome - 1]
+            if not name.startswith(STAGE_SWITCH_PREFIX):
+                return name
+            stage = int(name.removeprefix(STAGE_SWITCH_PREFIX))
+            self._enter_stage(stage, self._integrator.time, self._state)
+
+    def _enter_stage(self, stage: int, t: float, state: np.ndarray) -> None:
+        """Make ``stage``'s integrator the active one, at time ``t`` and ``state``."""
+        integrator = self._integrators[stage]
+        integrator.time = t
+        integrator.state[:] = state
+        # An event that fired earlier (last episode, or last time in this stage) would otherwise
+        # still be in its cooldown.
+        integrator.reset_cooldowns()
+        if integrator is not self._integrator:
+            self._control.rebind(integrator)
+        self._stage = stage
+        self._integrator = integrator
+        self._pars = integrator.pars
+        self._state = integrator.state
+
+    def _episode_end(self, event: str | None, t: float) -> str | None:
         """The outcome that ends the episode after this step, or ``None``."""
-        if outcome != _TIME_LIMIT:
-            if -len(self.terminal_events.outcomes) <= outcome < 0:
-                return self.terminal_events.outcomes[-outcome - 1]
-            raise RuntimeError(
-                f"the integration failed (heyoka outcome {outcome}) at t = "
-                f"{t * self.units.time_s} s with state {self._state.tolist()}"
-            )
+        if event is not None:
+            return event
         if t >= self._time_limit:
             return "time_limit"
         if self._steps >= self._step_limit:
