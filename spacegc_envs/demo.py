@@ -88,7 +88,9 @@ def run(args: argparse.Namespace) -> int:
             f"{wall * 1e3:.1f}",
         )
         print(" ".join(fmt.format(value) for (_, fmt), value in zip(COLUMNS, row, strict=True)))
-        draw_trajectories(grid[:, column], env.scenario, [states], env._target)
+        draw_trajectories(
+            grid[:, column], env.scenario, [states], env._target, surface=env.surface_for_plots()
+        )
     figure.tight_layout()
     figure.savefig(args.out)
     print(f"\nTrajectory plot (x-y and x-z projections, scenario frames): {args.out}")

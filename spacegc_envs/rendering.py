@@ -15,8 +15,32 @@ def _display_unit(scenario: Scenario) -> tuple[float, str]:
     return 1e3, "km"
 
 
-def draw_trajectories(axes, scenario: Scenario, trajectories, target, labels=None) -> None:
-    """Draw position histories (non-dimensional state rows) on a pair of projection axes."""
+def draw_surface_sections(axes, scenario: Scenario, surface) -> None:
+    """Outline the event level set of ``surface = (model, level_m)`` in the two projection planes
+    through the target (x-y at the target's z, x-z at its y)."""
+    model, level_m = surface
+    scale, _ = _display_unit(scenario)
+    extent = 1.6 * model.mean_radius_m
+    grid = np.linspace(-extent, extent, 181)
+    a, b = np.meshgrid(grid, grid)
+    target = np.array(scenario.target_position_m)
+    for ax, (i, j, _, _) in zip(axes, _PROJECTIONS, strict=True):
+        points = np.tile(target, (a.size, 1))
+        points[:, i], points[:, j] = a.ravel(), b.ravel()
+        altitude = model.altitude(points).reshape(a.shape)
+        ax.contourf(
+            a / scale, b / scale, altitude, levels=[altitude.min(), level_m], colors=["0.85"]
+        )
+        ax.contour(a / scale, b / scale, altitude, levels=[level_m], colors=["0.4"], linewidths=0.8)
+
+
+def draw_trajectories(
+    axes, scenario: Scenario, trajectories, target, labels=None, surface=None
+) -> None:
+    """Draw position histories (non-dimensional state rows) on a pair of projection axes, and the
+    body's event surface when ``surface = (model, level_m)`` is given."""
+    if surface is not None:
+        draw_surface_sections(axes, scenario, surface)
     scale, unit = _display_unit(scenario)
     length = scenario.units.length_m / scale
     target_position = np.array(scenario.target_position_m) / scale
@@ -34,7 +58,7 @@ def draw_trajectories(axes, scenario: Scenario, trajectories, target, labels=Non
     axes[0].set_title(f"{scenario.name}: {scenario.frame} frame")
 
 
-def plot_trajectory(scenario: Scenario, states: np.ndarray, target) -> np.ndarray:
+def plot_trajectory(scenario: Scenario, states: np.ndarray, target, surface=None) -> np.ndarray:
     """An RGB image (H, W, 3) of one trajectory's x-y and x-z projections."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -42,7 +66,7 @@ def plot_trajectory(scenario: Scenario, states: np.ndarray, target) -> np.ndarra
     figure = Figure(figsize=(8, 4), dpi=80)
     canvas = FigureCanvasAgg(figure)
     axes = figure.subplots(1, 2)
-    draw_trajectories(axes, scenario, [states], target)
+    draw_trajectories(axes, scenario, [states], target, surface=surface)
     figure.tight_layout()
     canvas.draw()
     image = np.asarray(canvas.buffer_rgba())[..., :3]

@@ -207,7 +207,16 @@ class SpacecraftGuidanceEnv(gym.Env):
             return None
         from spacegc_envs.rendering import plot_trajectory
 
-        return plot_trajectory(self.scenario, np.array(self._trajectory), self._target)
+        return plot_trajectory(
+            self.scenario, np.array(self._trajectory), self._target, self.surface_for_plots()
+        )
+
+    def surface_for_plots(self):
+        """``(surface model, event level in m)`` for the landings, else ``None``."""
+        events = self.terminal_events
+        return (
+            None if events.surface_model is None else (events.surface_model, events.surface_level_m)
+        )
 
     def set_actuator_error(
         self, *, engine_on: bool = True, thrust_error: tuple[float, float, float] = (0.0, 0.0, 0.0)
