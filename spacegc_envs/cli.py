@@ -14,7 +14,10 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("spacegc_envs.demo", "roll out a simple guidance law on every environment"),
     "fit-surface": ("spacegc_envs.bodies.fit_cli", "fit a smooth surface model to a mesh"),
-    "evaluate": ("spacegc_envs.evaluation.cli", "Monte Carlo evaluation of a policy (paper's tables)"),
+    "evaluate": (
+        "spacegc_envs.evaluation.cli",
+        "Monte Carlo evaluation of a policy (paper's tables)",
+    ),
     "generate": ("spacegc_envs.expert.generate_cli", "generate optimal examples (BGOE) for BC"),
 }
 

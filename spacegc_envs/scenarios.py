@@ -148,7 +148,9 @@ def _validate(s: Scenario) -> None:
         value = getattr(s, name)
         ok = isinstance(value, (int, float)) and value > 0 and (allow_inf or math.isfinite(value))
         if not ok:
-            raise ValueError(f"scenario {s.name!r}: {name} must be a positive number, got {value!r}")
+            raise ValueError(
+                f"scenario {s.name!r}: {name} must be a positive number, got {value!r}"
+            )
 
     for name in (
         "mu_m3_s2",
@@ -173,9 +175,13 @@ def _validate(s: Scenario) -> None:
             f"got {s.rotation_rate_rad_s!r}"
         )
     if s.objective not in ("time", "mass"):
-        raise ValueError(f"scenario {s.name!r}: objective must be 'time' or 'mass', got {s.objective!r}")
+        raise ValueError(
+            f"scenario {s.name!r}: objective must be 'time' or 'mass', got {s.objective!r}"
+        )
     if s.frame not in ("inertial", "rotating"):
-        raise ValueError(f"scenario {s.name!r}: frame must be 'inertial' or 'rotating', got {s.frame!r}")
+        raise ValueError(
+            f"scenario {s.name!r}: frame must be 'inertial' or 'rotating', got {s.frame!r}"
+        )
     if (s.frame == "inertial") != (s.rotation_rate_rad_s == 0):
         raise ValueError(
             f"scenario {s.name!r}: frame {s.frame!r} is inconsistent with "
@@ -185,10 +191,19 @@ def _validate(s: Scenario) -> None:
         raise ValueError(f"scenario {s.name!r}: target_motion must be 'fixed' or 'kepler'")
     if s.objective == "mass" and not s.has_mass:
         raise ValueError(f"scenario {s.name!r}: a mass-optimal scenario needs a finite isp_s")
-    for name in ("initial_position_m", "initial_velocity_m_s", "target_position_m", "target_velocity_m_s"):
+    for name in (
+        "initial_position_m",
+        "initial_velocity_m_s",
+        "target_position_m",
+        "target_velocity_m_s",
+    ):
         vector = getattr(s, name)
-        if len(vector) != 3 or not all(isinstance(c, (int, float)) and math.isfinite(c) for c in vector):
-            raise ValueError(f"scenario {s.name!r}: {name} must be 3 finite numbers, got {vector!r}")
+        if len(vector) != 3 or not all(
+            isinstance(c, (int, float)) and math.isfinite(c) for c in vector
+        ):
+            raise ValueError(
+                f"scenario {s.name!r}: {name} must be 3 finite numbers, got {vector!r}"
+            )
     if s.crash_radius_m is not None and not (0 < s.crash_radius_m < s.escape_radius_m):
         raise ValueError(
             f"scenario {s.name!r}: crash_radius_m must be in (0, escape_radius_m), got {s.crash_radius_m!r}"
@@ -207,7 +222,9 @@ def _validate(s: Scenario) -> None:
         )
     if isinstance(s.event, SphereEvent):
         if not (s.event.radius_m > 0 and math.isfinite(s.event.radius_m)):
-            raise ValueError(f"scenario {s.name!r}: event radius_m must be positive, got {s.event.radius_m!r}")
+            raise ValueError(
+                f"scenario {s.name!r}: event radius_m must be positive, got {s.event.radius_m!r}"
+            )
     elif isinstance(s.event, SurfaceEvent):
         if s.event.altitude_m is not None and not math.isfinite(s.event.altitude_m):
             raise ValueError(f"scenario {s.name!r}: event altitude_m must be finite or None")

@@ -43,7 +43,9 @@ class KeplerTarget:
         e = float(np.linalg.norm(eccentricity_vector))
         a = 1.0 / (2.0 / rn - float(v @ v))
         if not (0.0 < e < 1.0) or a <= 0.0:
-            raise ValueError(f"a Kepler target must be on an ellipse with e > 0; got e={e!r}, a={a!r}")
+            raise ValueError(
+                f"a Kepler target must be on an ellipse with e > 0; got e={e!r}, a={a!r}"
+            )
         p_hat = eccentricity_vector / e
         q_hat = np.cross(h / np.linalg.norm(h), p_hat)
         # Eccentric anomaly at t = 0 from the position in the perifocal frame.

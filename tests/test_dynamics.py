@@ -36,7 +36,11 @@ def numpy_rhs(constants: NonDimensionalConstants, throttle: float, direction: np
 def initial_state(name: str) -> np.ndarray:
     s = SCENARIOS[name]
     u = s.units
-    state = [*(np.array(s.initial_position_m) / u.length_m), *(np.array(s.initial_velocity_m_s) / u.velocity_m_s), 1.0]
+    state = [
+        *(np.array(s.initial_position_m) / u.length_m),
+        *(np.array(s.initial_velocity_m_s) / u.velocity_m_s),
+        1.0,
+    ]
     return np.array(state[: NonDimensionalConstants.of(s).dimension])
 
 
@@ -73,7 +77,9 @@ def test_coasting_matches_scipy_dop853(name):
     duration = episode_duration(name)
     ours = integrate(constants, state, duration)
     reference = scipy_reference(constants, state, duration)
-    np.testing.assert_allclose(ours[:6], reference[:6], rtol=0, atol=1e-10 * np.abs(state[:6]).max())
+    np.testing.assert_allclose(
+        ours[:6], reference[:6], rtol=0, atol=1e-10 * np.abs(state[:6]).max()
+    )
 
 
 @pytest.mark.parametrize("name", SCENARIO_NAMES)
@@ -107,7 +113,7 @@ def test_energy_or_jacobi_integral_conserved(name):
     ta.state[:] = state
     ta.pars[:] = [0.0, 1.0, 0.0, 0.0]
     grid = np.linspace(0.0, episode_duration(name), 50)
-    outcome, *_, states = ta.propagate_grid(grid)
+    _outcome, *_, states = ta.propagate_grid(grid)
     values = np.array([integral(s) for s in states])
     assert np.abs(values - values[0]).max() < 1e-13 * abs(values[0]) + 1e-15
     # And it is not trivially constant: the kinetic term changes along the arc.

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env as gymnasium_check_env
 
-import spacegc_envs  # noqa: F401  (registration)
+import spacegc_envs
 from spacegc_envs.envs import SpacecraftGuidanceEnv
 from spacegc_envs.scenarios import GTOC11, SCENARIOS, SphereEvent
 
@@ -101,7 +101,7 @@ print(digest.hexdigest())
 """
 
 
-@pytest.mark.parametrize("env_id", INTERPLANETARY + ["SpaceGC/Psyche-v0"])
+@pytest.mark.parametrize("env_id", [*INTERPLANETARY, "SpaceGC/Psyche-v0"])
 def test_episode_is_identical_across_processes(env_id):
     digests = {
         subprocess.run(

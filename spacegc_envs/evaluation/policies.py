@@ -1,0 +1,210 @@
+"""Policies the evaluation runner can fly, and how they travel to worker processes.
+
+The runner needs a policy it can rebuild in each worker process (spawned, so objects are pickled):
+a :class:`PolicySpec` is a small picklable description whose :meth:`~PolicySpec.build` returns, for a
+scenario, a callable ``(observation, info) -> action``; the runner passes as ``info`` only
+``{"time_of_flight_s": t}`` (the clock: a guidance law may need it; the true state that an
+orbit-determination wrapper keeps in the step info is withheld).
+
+Built in: :class:`ZemZevPolicy` (the reference law, no training), :class:`CallablePolicy` (any
+picklable callable on observations), :class:`SB3Policy` (a saved stable-baselines3 model; an SB3
+model object is saved to a temporary file first). Extension point for saved G&CNETs (issue 4) and
+other formats: :func:`register_policy_loader` maps a prefix (``"gcnet"``) to a loader
+``path -> PolicySpec``; ``resolve_policy("gcnet:net.json")`` then uses it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import os
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+class PolicySpec:
+    """A picklable description of a policy; :meth:`build` makes it for a scenario."""
+
+    name: str = "policy"
+
+    def build(self, scenario) -> Callable[[np.ndarray, dict[str, Any]], np.ndarray]:
+        raise NotImplementedError
+
+    def describe(self) -> dict[str, Any]:
+        """What the provenance record says about the policy (name, type, file and its hash)."""
+        return {"name": self.name, "type": type(self).__name__}
+
+
+@dataclass
+class ZemZevPolicy(PolicySpec):
+    """The ZEM/ZEV reference law (:class:`spacegc_envs.guidance.ZemZevGuidance`), no training."""
+
+    time_of_flight_s: float | None = None
+    name: str = "ZEM/ZEV"
+
+    def build(self, scenario):
+        from spacegc_envs.guidance import ZemZevGuidance
+
+        guidance = ZemZevGuidance(scenario, time_of_flight_s=self.time_of_flight_s)
+        return lambda observation, info: guidance(observation, info["time_of_flight_s"])
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "time_of_flight_s": self.time_of_flight_s}
+
+
+@dataclass
+class CallablePolicy(PolicySpec):
+    """A callable ``f(observation) -> action``, or ``f(observation, info)`` with ``takes_info``.
+
+    ``takes_info=None`` decides from the signature (two positional parameters or more: info is
+    passed). With several processes the callable must be picklable (a module-level function or
+    class instance, not a lambda).
+    """
+
+    function: Callable
+    takes_info: bool | None = None
+    name: str = "callable"
+
+    def build(self, scenario):
+        takes_info = self.takes_info
+        if takes_info is None:
+            takes_info = _positional_count(self.function) >= 2
+        if takes_info:
+            return self.function
+        function = self.function
+        return lambda observation, info: function(observation)
+
+    def describe(self) -> dict[str, Any]:
+        f = self.function
+        label = getattr(f, "__qualname__", type(f).__qualname__)
+        return {**super().describe(), "callable": f"{getattr(f, '__module__', '?')}.{label}"}
+
+
+def _positional_count(function: Callable) -> int:
+    try:
+        parameters = inspect.signature(function).parameters.values()
+    except (TypeError, ValueError):
+        return 1
+    kinds = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+    if any(p.kind == inspect.Parameter.VAR_POSITIONAL for p in parameters):
+        return 2
+    return sum(p.kind in kinds for p in parameters)
+
+
+@dataclass
+class ConstantPolicy(PolicySpec):
+    """The same action at every step (a coast is ``[0, 0, 0]``, or ``[-1, 0, 0, 0]`` with mass)."""
+
+    action: tuple[float, ...]
+    name: str = "constant"
+
+    def build(self, scenario):
+        action = np.asarray(self.action, dtype=np.float32)
+        return lambda observation, info: action
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "action": list(self.action)}
+
+
+@dataclass
+class SB3Policy(PolicySpec):
+    """A saved stable-baselines3 model (``.zip``), flown deterministically (``predict``)."""
+
+    path: str
+    algorithm: str = "PPO"
+    name: str = field(default="")
+
+    def __post_init__(self) -> None:
+        if not os.path.isfile(self.path):
+            raise ValueError(f"SB3 model file {self.path!r} does not exist")
+        self.name = self.name or f"SB3 {self.algorithm} ({os.path.basename(self.path)})"
+        self.sha256 = file_sha256(self.path)
+
+    def build(self, scenario):
+        import stable_baselines3
+
+        algorithm = getattr(stable_baselines3, self.algorithm, None)
+        if algorithm is None:
+            raise ValueError(f"stable-baselines3 has no algorithm {self.algorithm!r}")
+        model = algorithm.load(self.path, device="cpu")
+        return lambda observation, info: model.predict(observation, deterministic=True)[0]
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            **super().describe(),
+            "algorithm": self.algorithm,
+            "file": os.path.abspath(self.path),
+            "sha256": self.sha256,
+        }
+
+
+def sb3_model_policy(model, name: str | None = None) -> SB3Policy:
+    """An SB3 model object as a :class:`SB3Policy` (saved to a temporary ``.zip`` to travel)."""
+    directory = tempfile.mkdtemp(prefix="spacegc_eval_")
+    path = os.path.join(directory, "model.zip")
+    model.save(path)
+    return SB3Policy(
+        path, algorithm=type(model).__name__, name=name or f"SB3 {type(model).__name__}"
+    )
+
+
+# prefix -> loader(path) -> PolicySpec. Issue 4's saved G&CNET format registers "gcnet" here.
+POLICY_LOADERS: dict[str, Callable[[str], PolicySpec]] = {}
+
+
+def register_policy_loader(prefix: str, loader: Callable[[str], PolicySpec]) -> None:
+    """Make ``resolve_policy(f"{prefix}:{path}")`` (and ``--policy prefix:path``) use ``loader``."""
+    POLICY_LOADERS[prefix] = loader
+
+
+def _gcnet_placeholder(path: str) -> PolicySpec:
+    raise NotImplementedError(
+        f"no loader for saved G&CNETs yet (policy 'gcnet:{path}'): the format comes with issue 4; "
+        "register one with spacegc_envs.evaluation.register_policy_loader('gcnet', loader)"
+    )
+
+
+POLICY_LOADERS["gcnet"] = _gcnet_placeholder
+
+
+def resolve_policy(policy: Any, *, sb3_algorithm: str = "PPO") -> PolicySpec:
+    """A :class:`PolicySpec` from what a user gives.
+
+    ``"zemzev"``; ``"sb3:model.zip"`` or a path ending in ``.zip`` (SB3, ``sb3_algorithm``);
+    ``"<prefix>:<path>"`` for a registered loader (``"gcnet"``: issue 4); a PolicySpec; an SB3
+    model object (anything with ``predict`` and ``save``); or a callable on observations.
+    """
+    if isinstance(policy, PolicySpec):
+        return policy
+    if isinstance(policy, (str, os.PathLike)):
+        text = os.fspath(policy)
+        if text.lower() in ("zemzev", "zem/zev", "zem-zev"):
+            return ZemZevPolicy()
+        prefix, _, rest = text.partition(":")
+        if rest and prefix == "sb3":
+            return SB3Policy(rest, algorithm=sb3_algorithm)
+        if rest and prefix in POLICY_LOADERS:
+            return POLICY_LOADERS[prefix](rest)
+        if text.endswith(".zip"):
+            return SB3Policy(text, algorithm=sb3_algorithm)
+        raise ValueError(
+            f"unknown policy {text!r}: use 'zemzev', 'sb3:<model.zip>', a .zip path, or "
+            f"'<prefix>:<path>' with a registered prefix {sorted(POLICY_LOADERS)}"
+        )
+    if hasattr(policy, "predict") and hasattr(policy, "save"):
+        return sb3_model_policy(policy)
+    if callable(policy):
+        return CallablePolicy(policy)
+    raise ValueError(f"cannot evaluate {policy!r}: not a policy, a callable or an SB3 model")

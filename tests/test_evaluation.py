@@ -1,0 +1,271 @@
+"""Monte Carlo evaluation: fixed seeds (same results across runs and process counts), the tables
+of known policies, the CLI, provenance, and bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+import spacegc_envs
+from spacegc_envs.cli import main as cli_main
+from spacegc_envs.evaluation import (
+    ConstantPolicy,
+    ZemZevPolicy,
+    evaluate,
+    provenance,
+    resolve_policy,
+    sample_seed,
+    to_json_dict,
+    to_markdown,
+)
+from spacegc_envs.evaluation.tables import nominal_rows
+from spacegc_envs.scenarios import DAY_S, EARTH_MARS
+
+COAST = ConstantPolicy((-1.0, 0.0, 0.0, 0.0), name="coast")
+KINDS = ("nominal", "IC", "ZOH", "OD", "EX")
+
+
+def _comparable(result):
+    return [r.as_dict() for r in result.results]
+
+
+@pytest.fixture(scope="module")
+def zemzev_serial():
+    return evaluate(ZemZevPolicy(), "SpaceGC/EarthMars-v0", samples=3, processes=1, progress=False)
+
+
+def test_seeds_give_identical_results_across_runs_and_process_counts(zemzev_serial):
+    again = evaluate("zemzev", "earth_mars", samples=3, processes=1, progress=False)
+    parallel = evaluate("zemzev", "earth_mars", samples=3, processes=2, progress=False)
+    assert _comparable(zemzev_serial) == _comparable(again) == _comparable(parallel)
+    assert parallel.processes == 2
+    for a, b in zip(zemzev_serial.of_kind("IC"), parallel.of_kind("IC"), strict=True):
+        np.testing.assert_array_equal(a.trajectory, b.trajectory)
+
+
+def test_seeds_are_fixed_and_documented(zemzev_serial):
+    assert [r.kind for r in zemzev_serial.results] == ["nominal"] + [
+        k for k in KINDS[1:] for _ in range(3)
+    ]
+    assert [r.seed for r in zemzev_serial.of_kind("OD")] == [
+        sample_seed(20250101, "OD", i) for i in range(3)
+    ]
+    # Kinds and samples get distinct seeds; the same policy-independent ones every time.
+    seeds = [r.seed for r in zemzev_serial.results]
+    assert len(set(seeds)) == len(seeds)
+    assert (
+        sample_seed(20250101, "IC", 0) == sample_seed(20250101, "IC", 0) != sample_seed(1, "IC", 0)
+    )
+
+
+def test_zemzev_reference_policy_on_earth_mars(zemzev_serial):
+    nominal = zemzev_serial.of_kind("nominal")[0]
+    # The reference law reaches Mars' sphere of influence but too fast (velocity residual above
+    # c_v = 1000 m/s): converged in position only, as in every sample of every kind here.
+    assert nominal.outcome == "target_event"
+    assert nominal.converged_position and not nominal.converged
+    assert nominal.time_of_flight_s == pytest.approx(335.2 * DAY_S, rel=1e-3)
+    assert nominal.final_mass_fraction == pytest.approx(0.4850, abs=1e-3)
+    for kind in KINDS[1:]:
+        assert zemzev_serial.convergence_percent(kind) == (100.0, 0.0)
+    # The nominal trajectory is the ZOH one at the preset's 1-day interval.
+    assert len(nominal.trajectory) == nominal.steps + 1
+
+
+def test_known_policy_gives_the_expected_table():
+    result = evaluate(COAST, "SpaceGC/EarthMars-v0", samples=4, processes=1, progress=False)
+    # Coasting from Earth never reaches Mars: the time limit, all propellant left, 0 % converged.
+    rows = nominal_rows(result)
+    assert rows[0]["approach"] == "Reference optimum" and rows[0]["final_mass_fraction"] == 0.6279
+    row = rows[1]
+    assert row["outcome"] == "time_limit"
+    assert row["time_of_flight"] == pytest.approx(348.79)
+    assert row["final_mass_fraction"] == 1.0
+    assert row["optimality_residual_kg"] == pytest.approx((0.6279 - 1.0) * 1000.0)
+    assert row["optimality_residual_percent"] == pytest.approx(100 * (0.6279 - 1.0) / 0.6279)
+    markdown = to_markdown(result)
+    assert (
+        "| Earth-Mars | Mass | Reference optimum | 348.7900 | 0.6279 | - | - | - | - | - |"
+        in markdown
+    )
+    assert "|  |  | coast | 348.7900 | 1.0000 | -372.10 | -59.26 |" in markdown
+    assert (
+        "| Earth-Mars | Mass | coast | 0.0 | 0.0 | 0.0 | 0.0 | 0.0 | 0.0 | 0.0 | 0.0 |" in markdown
+    )
+    data = json.loads(json.dumps(to_json_dict(result)))
+    assert [row["kind"] for row in data["stochastic"]] == ["IC", "ZOH", "OD", "EX"]
+    assert len(data["samples"]) == 1 + 4 * 4
+
+
+def test_callable_policy_and_reference_override():
+    def coast(observation):
+        return np.array([-1.0, 0.0, 0.0, 0.0], dtype=np.float32)
+
+    result = evaluate(
+        coast,
+        "SpaceGC/EarthMars-v0",
+        kinds=["nominal"],
+        samples=1,
+        processes=1,
+        progress=False,
+        reference_final_mass_fraction=0.5,
+    )
+    assert result.kinds == ("nominal",)
+    assert nominal_rows(result)[1]["optimality_residual_kg"] == pytest.approx(-500.0)
+
+
+def test_sb3_model_policy():
+    pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    model = PPO("MlpPolicy", gym.make("SpaceGC/EarthMars-v0"), seed=0, device="cpu")
+    spec = resolve_policy(model)
+    assert spec.describe()["sha256"] and spec.describe()["algorithm"] == "PPO"
+    result = evaluate(
+        spec, "SpaceGC/EarthMars-v0", kinds=["nominal"], samples=1, processes=1, progress=False
+    )
+    assert result.of_kind("nominal")[0].steps > 0
+
+
+def test_cli_writes_tables_plot_and_provenance(tmp_path, capsys):
+    out = tmp_path / "em"
+    code = cli_main(
+        [
+            "evaluate",
+            "--env",
+            "earth_mars",
+            "--policy",
+            "zemzev",
+            "--samples",
+            "2",
+            "--kinds",
+            "nominal,IC,EX",
+            "--processes",
+            "1",
+            "--no-progress",
+            "--output-dir",
+            str(out),
+        ]
+    )
+    assert code == 0
+    assert "## Stochastic" in capsys.readouterr().out
+    assert {"results.md", "results.json", "ic_bundle.png"} <= set(os.listdir(out))
+    data = json.loads((out / "results.json").read_text())
+    record = data["provenance"]
+    assert record["package_version"] == spacegc_envs.__version__
+    assert record["environment"]["id"] == "SpaceGC/EarthMars-v0"
+    assert record["environment"]["kwargs"]["action_interval_s"] == DAY_S
+    assert record["environment"]["scenario"]["name"] == "earth_mars"
+    assert record["seeds"]["per_kind"]["IC"] == [sample_seed(20250101, "IC", i) for i in range(2)]
+    assert record["presets"]["thrust_execution"]["thrust_error_fraction"] == 0.1
+    assert record["policy"]["name"] == "ZEM/ZEV"
+    assert (out / "ic_bundle.png").stat().st_size > 10_000
+
+
+def test_provenance_hashes_policy_files(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    path = tmp_path / "model.zip"
+    PPO("MlpPolicy", gym.make("SpaceGC/GTOC11-v0"), seed=0, device="cpu").save(path)
+    spec = resolve_policy(str(path))
+    result = evaluate(
+        spec,
+        "gtoc11",
+        kinds=["nominal"],
+        samples=1,
+        processes=1,
+        progress=False,
+        env_kwargs={"episode_step_limit": 3},
+    )
+    record = provenance(result)
+    import hashlib
+
+    assert record["policy"]["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.mark.parametrize(
+    "call, error, message",
+    [
+        (
+            lambda: evaluate(COAST, "earth_mars", kinds=["XY"], progress=False),
+            ValueError,
+            "unknown evaluation kind 'XY'",
+        ),
+        (
+            lambda: evaluate(COAST, "earth_mars", samples=0, progress=False),
+            ValueError,
+            "samples must be a positive int, got 0",
+        ),
+        (
+            lambda: evaluate(COAST, "earth_mars", processes=0, progress=False),
+            ValueError,
+            "processes must be a positive int",
+        ),
+        (
+            lambda: evaluate(COAST, "venus", progress=False),
+            ValueError,
+            "unknown environment 'venus'",
+        ),
+        (lambda: resolve_policy("bogus"), ValueError, "unknown policy 'bogus'"),
+        (lambda: resolve_policy("missing.zip"), ValueError, "does not exist"),
+        (lambda: resolve_policy("gcnet:net.json"), NotImplementedError, "issue 4"),
+    ],
+)
+def test_bad_input(call, error, message):
+    with pytest.raises(error, match=message):
+        call()
+
+
+def test_cli_reports_bad_policy(capsys):
+    assert cli_main(["evaluate", "--env", "gtoc11", "--policy", "bogus", "--no-progress"]) == 2
+    assert "unknown policy 'bogus'" in capsys.readouterr().err
+
+
+def test_presets_are_used_by_default():
+    result = evaluate(
+        COAST, "earth_mars", kinds=["nominal"], samples=1, processes=1, progress=False
+    )
+    assert result.scenario.action_interval_s == DAY_S
+    assert result.presets.scenario == EARTH_MARS.name
+
+
+def test_od_is_refused_in_integrated_mode():
+    with pytest.raises(ValueError, match="kind 'OD' cannot act"):
+        evaluate(
+            COAST, "gtoc11", kinds=["OD"], env_kwargs={"control_mode": "integrated"}, progress=False
+        )
+
+
+def test_fork_start_method_is_refused():
+    with pytest.raises(ValueError, match="start_method must be 'spawn' or 'forkserver'"):
+        evaluate(COAST, "earth_mars", start_method="fork", progress=False)
+
+
+@pytest.mark.parametrize(
+    "env_id, mass_error", [("SpaceGC/67P-v0", 0.05), ("SpaceGC/Psyche-v0", 0.10)]
+)
+def test_landing_with_mass_error(env_id, mass_error):
+    import gymnasium as gym
+
+    from spacegc_envs.wrappers import make_uncertain_env
+
+    try:
+        env = make_uncertain_env(env_id, "IC")
+    except FileNotFoundError as error:  # the surface model is not shipped (yet)
+        pytest.skip(str(error))
+    scenario = env.unwrapped.scenario
+    masses = [env.reset(seed=s)[0][6] for s in range(200)]
+    assert max(abs(m - 1.0) for m in masses) <= mass_error + 1e-6
+    assert max(abs(m - 1.0) for m in masses) > 0.9 * mass_error
+    assert isinstance(env, gym.Wrapper) and scenario.action_interval_s in (15.0, 60.0)
+    result = evaluate(
+        "zemzev", env_id, kinds=["nominal", "IC"], samples=2, processes=1, progress=False
+    )
+    assert result.of_kind("nominal")[0].outcome == "target_event"
+    assert "| hours" not in to_markdown(result) and "[hours]" in to_markdown(result)
