@@ -243,3 +243,56 @@ def _heyoka_hidden(net: GCNet, z):
     if net.hidden_activation == "tanh":
         return hy.tanh(z)
     return hy.sin(net.sine_frequency * z)
+
+
+# ------------------------------------------------------------------------------------------------
+# File format: a numpy .npz read with allow_pickle=False, so loading executes no code.
+#   format            "spacegc-envs gcnet"
+#   format_version    1
+#   architecture_json {"n_inputs", "n_outputs", "hidden_sizes", "hidden_activation",
+#                      "output_activation", "sine_frequency"}
+#   parameters        float64 (n_parameters,), the flat layout above
+#   metadata_json     free-form JSON (scenario, training run, ...)
+GCNET_FORMAT = "spacegc-envs gcnet"
+GCNET_FORMAT_VERSION = 1
+
+
+def save_gcnet(path, network: GCNet, parameters, metadata: dict | None = None) -> None:
+    """Write a network and its weights (flat array or torch module) to ``path`` (.npz)."""
+    import dataclasses
+    import json
+
+    flat = network.validate_parameters(flat_parameters(parameters))
+    np.savez(
+        path,
+        format=np.array(GCNET_FORMAT),
+        format_version=np.array(GCNET_FORMAT_VERSION),
+        architecture_json=np.array(json.dumps(dataclasses.asdict(network))),
+        parameters=flat,
+        metadata_json=np.array(json.dumps(metadata or {})),
+    )
+
+
+def load_gcnet(path) -> tuple[GCNet, np.ndarray, dict]:
+    """``(network, flat parameters, metadata)`` from a file written by :func:`save_gcnet`."""
+    import json
+    import zipfile
+
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if str(data["format"]) != GCNET_FORMAT:
+                raise ValueError(f"{path}: not a {GCNET_FORMAT!r} file")
+            if int(data["format_version"]) != GCNET_FORMAT_VERSION:
+                raise ValueError(
+                    f"{path}: unsupported format_version {int(data['format_version'])}"
+                )
+            architecture = json.loads(str(data["architecture_json"]))
+            parameters = np.array(data["parameters"], dtype=np.float64)
+            metadata = json.loads(str(data["metadata_json"]))
+    except (KeyError, zipfile.BadZipFile, EOFError, json.JSONDecodeError) as error:
+        raise ValueError(
+            f"{path}: malformed G&CNET file ({type(error).__name__}: {error})"
+        ) from error
+    architecture["hidden_sizes"] = tuple(architecture["hidden_sizes"])
+    network = GCNet(**architecture)
+    return network, network.validate_parameters(parameters), metadata

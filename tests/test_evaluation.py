@@ -214,7 +214,7 @@ def test_provenance_hashes_policy_files(tmp_path):
         ),
         (lambda: resolve_policy("bogus"), ValueError, "unknown policy 'bogus'"),
         (lambda: resolve_policy("missing.zip"), ValueError, "does not exist"),
-        (lambda: resolve_policy("gcnet:net.json"), NotImplementedError, "issue 4"),
+        (lambda: resolve_policy("gcnet:missing.npz"), ValueError, "does not exist"),
     ],
 )
 def test_bad_input(call, error, message):
@@ -269,3 +269,31 @@ def test_landing_with_mass_error(env_id, mass_error):
     )
     assert result.of_kind("nominal")[0].outcome == "target_event"
     assert "| hours" not in to_markdown(result) and "[hours]" in to_markdown(result)
+
+
+def test_saved_gcnet_policy_flies_the_network(tmp_path):
+    """A saved G&CNET evaluates as its own output at each observation, held for the step."""
+    from spacegc_envs.gcnet import GCNet, save_gcnet
+
+    net = GCNet.for_rl(7, 4)
+    flat = net.initial_parameters(seed=3)
+    path = tmp_path / "net.npz"
+    save_gcnet(path, net, flat, {"scenario": "earth_mars"})
+    spec = resolve_policy(f"gcnet:{path}")
+    policy = spec.build(EARTH_MARS)
+    observation = np.array([1.0, 0.1, 0.0, 0.0, 1.0, 0.0, 1.0], dtype=np.float32)
+    np.testing.assert_allclose(
+        policy(observation, {}), net.numpy_forward(observation, flat), atol=1e-7
+    )
+    result = evaluate(spec, "earth_mars", kinds=["nominal"], samples=1, processes=1, progress=False)
+    record = provenance(result)
+    assert (
+        record["policy"]["sha256"] == spec.describe()["sha256"]
+        and len(record["policy"]["sha256"]) == 64
+    )
+    assert result.results[0].as_dict()["outcome"] in {
+        "target_event",
+        "time_limit",
+        "crash",
+        "escape",
+    }

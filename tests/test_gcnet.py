@@ -69,3 +69,24 @@ def test_bad_parameters_get_a_clear_error(bad, message):
 def test_relu_is_refused_with_the_reason():
     with pytest.raises(ValueError, match="smooth"):
         GCNet(6, 3, (32,), "relu")
+
+
+def test_saved_network_round_trips_and_bad_files_get_clear_errors(tmp_path):
+    from spacegc_envs.gcnet import load_gcnet, save_gcnet
+
+    net = GCNet.for_bc(7, 4)
+    flat = net.initial_parameters(seed=9)
+    path = tmp_path / "bc.npz"
+    save_gcnet(path, net, flat, {"trained_on": "test"})
+    loaded, loaded_flat, metadata = load_gcnet(path)
+    assert loaded == net and metadata == {"trained_on": "test"}
+    np.testing.assert_array_equal(loaded_flat, flat)
+
+    truncated = tmp_path / "truncated.npz"
+    truncated.write_bytes(path.read_bytes()[:200])
+    with pytest.raises(ValueError, match="truncated.npz"):
+        load_gcnet(truncated)
+    other = tmp_path / "other.npz"
+    np.savez(other, format=np.array("something else"))
+    with pytest.raises(ValueError, match="not a 'spacegc-envs gcnet' file"):
+        load_gcnet(other)

@@ -9,8 +9,8 @@ orbit-determination wrapper keeps in the step info is withheld).
 Built in: :class:`ZemZevPolicy` (the reference law, no training), :class:`CallablePolicy` (any
 picklable callable on observations), :class:`SB3Policy` (a saved stable-baselines3 model; an SB3
 model object is saved to a temporary file first). Extension point for saved G&CNETs (issue 4) and
-other formats: :func:`register_policy_loader` maps a prefix (``"gcnet"``) to a loader
-``path -> PolicySpec``; ``resolve_policy("gcnet:net.json")`` then uses it.
+other formats: :func:`register_policy_loader` maps a prefix to a loader ``path -> PolicySpec``;
+``"gcnet"`` (a saved G&CNET, :class:`GCNetPolicy`) is registered: ``resolve_policy("gcnet:net.npz")``.
 """
 
 from __future__ import annotations
@@ -169,21 +169,45 @@ def register_policy_loader(prefix: str, loader: Callable[[str], PolicySpec]) -> 
     POLICY_LOADERS[prefix] = loader
 
 
-def _gcnet_placeholder(path: str) -> PolicySpec:
-    raise NotImplementedError(
-        f"no loader for saved G&CNETs yet (policy 'gcnet:{path}'): the format comes with issue 4; "
-        "register one with spacegc_envs.evaluation.register_policy_loader('gcnet', loader)"
-    )
+@dataclass
+class GCNetPolicy(PolicySpec):
+    """A saved G&CNET (:func:`spacegc_envs.gcnet.save_gcnet`), flown deterministically: the
+    action is the network's output at the observation, held for the step (the paper's ZOH
+    evaluation)."""
+
+    path: str
+    name: str = field(default="")
+
+    def __post_init__(self) -> None:
+        from spacegc_envs.gcnet import load_gcnet
+
+        if not os.path.isfile(self.path):
+            raise ValueError(f"G&CNET file {self.path!r} does not exist")
+        load_gcnet(self.path)  # refuse a malformed file here, not in a worker
+        self.name = self.name or f"G&CNET ({os.path.basename(self.path)})"
+        self.sha256 = file_sha256(self.path)
+
+    def build(self, scenario):
+        from spacegc_envs.gcnet import load_gcnet
+
+        network, flat, _ = load_gcnet(self.path)
+        layers = network.unflatten(flat)
+        return lambda observation, info: network.numpy_forward_layers(observation, layers).astype(
+            np.float32
+        )
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "file": os.path.abspath(self.path), "sha256": self.sha256}
 
 
-POLICY_LOADERS["gcnet"] = _gcnet_placeholder
+POLICY_LOADERS["gcnet"] = GCNetPolicy
 
 
 def resolve_policy(policy: Any, *, sb3_algorithm: str = "PPO") -> PolicySpec:
     """A :class:`PolicySpec` from what a user gives.
 
     ``"zemzev"``; ``"sb3:model.zip"`` or a path ending in ``.zip`` (SB3, ``sb3_algorithm``);
-    ``"<prefix>:<path>"`` for a registered loader (``"gcnet"``: issue 4); a PolicySpec; an SB3
+    ``"<prefix>:<path>"`` for a registered loader (``"gcnet:net.npz"``: a saved G&CNET); a PolicySpec; an SB3
     model object (anything with ``predict`` and ``save``); or a callable on observations.
     """
     if isinstance(policy, PolicySpec):
