@@ -84,7 +84,7 @@ def test_saved_network_round_trips_and_bad_files_get_clear_errors(tmp_path):
 
     truncated = tmp_path / "truncated.npz"
     truncated.write_bytes(path.read_bytes()[:200])
-    with pytest.raises(ValueError, match="truncated.npz"):
+    with pytest.raises(ValueError, match=r"truncated\.npz"):
         load_gcnet(truncated)
     other = tmp_path / "other.npz"
     np.savez(other, format=np.array("something else"))
