@@ -1,0 +1,145 @@
+"""PPO (stable-baselines3) on a SpaceGC environment in integrated-policy mode.
+
+    python baselines/ppo_sb3.py --env SpaceGC/Psyche-v0 --updates 200 --out runs/psyche
+    python baselines/ppo_sb3.py --quick            # a few updates, to check the pipeline
+
+The actor is the paper's RL G&CNET (3 x 32 softplus, tanh output) and its mean is integrated
+inside the equations of motion: before every rollout the actor's weights are copied into each
+environment's integrator (``env_method("set_network_parameters", w)``, no recompilation), so the
+environments fly exactly the network being trained, with only the exploration perturbation held
+over each step. Hyperparameters are the paper's (lr 3e-4, clip 0.2, initial std 0.1, 10 epochs,
+about 25 episodes per update). Observations are not normalised: the network inside the dynamics
+sees the raw (non-dimensional) state, so the actor must too; rewards are normalised (VecNormalize)
+because the mass objective's are in m/s.
+
+Writes ``gcnet.npz`` (the trained network, for ``spacegc-envs evaluate --policy gcnet:PATH``) and
+the SB3 model to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.vec_env import VecNormalize
+from torch import nn
+
+import spacegc_envs  # noqa: F401  (registration)
+from spacegc_envs.gcnet import GCNet, save_gcnet
+
+
+class GCNetActorCriticPolicy(ActorCriticPolicy):
+    """SB3's actor-critic with the paper's actor: softplus hidden layers and a tanh mean."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("net_arch", {"pi": [32, 32, 32], "vf": [64, 64]})
+        kwargs.setdefault("activation_fn", nn.Softplus)
+        kwargs.setdefault("log_std_init", math.log(0.1))
+        super().__init__(*args, **kwargs)
+
+    def _build(self, lr_schedule) -> None:
+        super()._build(lr_schedule)
+        self.action_net = nn.Sequential(self.action_net, nn.Tanh())
+        # The optimiser was made for the old module list: make it again with the new head.
+        self.optimizer = self.optimizer_class(
+            self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+        )
+
+    def actor_parameters(self) -> np.ndarray:
+        """The actor in the G&CNET flat layout (torch ``parameters()`` order of its layers)."""
+        layers = [*self.mlp_extractor.policy_net.parameters(), *self.action_net.parameters()]
+        return np.concatenate([p.detach().cpu().double().numpy().ravel() for p in layers])
+
+
+class SyncNetworkIntoEnvs(BaseCallback):
+    """Before each rollout, load the actor's weights into every environment's integrator."""
+
+    def _on_rollout_start(self) -> None:
+        self.training_env.env_method("set_network_parameters", self.model.policy.actor_parameters())
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="SpaceGC/Psyche-v0")
+    parser.add_argument("--updates", type=int, default=200)
+    parser.add_argument("--n-envs", type=int, default=2)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("runs/ppo_sb3"))
+    parser.add_argument("--quick", action="store_true", help="3 small updates")
+    args = parser.parse_args()
+
+    probe = gym.make(args.env)
+    scenario = probe.unwrapped.scenario
+    n_inputs = probe.observation_space.shape[0]
+    n_outputs = probe.action_space.shape[0]
+    steps_per_episode = max(
+        1, round(scenario.reference_time_of_flight_s / scenario.action_interval_s)
+    )
+    episodes_per_update = 2 if args.quick else 25
+    n_steps = max(8, episodes_per_update * steps_per_episode // args.n_envs)
+    updates = 3 if args.quick else args.updates
+
+    env = make_vec_env(
+        args.env, n_envs=args.n_envs, seed=args.seed, env_kwargs={"control_mode": "integrated"}
+    )
+    env = VecNormalize(env, norm_obs=False, norm_reward=True)
+    model = PPO(
+        GCNetActorCriticPolicy,
+        env,
+        learning_rate=3e-4,
+        clip_range=0.2,
+        n_epochs=10,
+        n_steps=n_steps,
+        batch_size=min(256, n_steps * args.n_envs),
+        seed=args.seed,
+        device="cpu",
+        verbose=0,
+    )
+    network = GCNet.for_rl(n_inputs, n_outputs)
+    assert model.policy.actor_parameters().shape == (network.n_parameters,)
+    torch.set_num_threads(1)
+
+    start = time.perf_counter()
+    model.learn(total_timesteps=updates * n_steps * args.n_envs, callback=SyncNetworkIntoEnvs())
+    elapsed = time.perf_counter() - start
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    save_gcnet(
+        args.out / "gcnet.npz",
+        network,
+        model.policy.actor_parameters(),
+        {"trained_with": "stable-baselines3 PPO", "env": args.env, "updates": updates},
+    )
+    model.save(args.out / "ppo_model.zip")
+
+    # One deterministic episode of the trained network, integrated in the dynamics.
+    check = gym.make(
+        args.env, control_mode="integrated", network_parameters=model.policy.actor_parameters()
+    )
+    check.reset(seed=args.seed)
+    while True:
+        *_, terminated, truncated, info = check.step(check.unwrapped.network_action())
+        if terminated or truncated:
+            break
+    print(
+        f"{args.env}: {updates} updates x {n_steps * args.n_envs} steps in {elapsed:.1f} s; "
+        f"deterministic episode: {info['outcome']}, e_r = {info['position_error_m']:.4g} m, "
+        f"e_v = {info['velocity_error_m_s']:.4g} m/s, m_f/m0 = {info['final_mass_fraction']:.4f}; "
+        f"saved {args.out / 'gcnet.npz'}"
+    )
+
+
+if __name__ == "__main__":
+    main()
