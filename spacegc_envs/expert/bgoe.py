@@ -1,0 +1,436 @@
+"""Backward generation of optimal examples (BGOE; Izzo and Origer 2023) for behavioural cloning.
+
+Every extremal that ends at the target with the transversality conditions satisfied is optimal
+for the problem that starts wherever it starts (and lasts as long as it lasts). So: take the
+nominal final state and costates, perturb the costates (keeping the transversality conditions:
+l_m(tf) = 0 for the mass cases; H(tf) = 0 for the time-optimal case, by solving for |l_v(tf)|,
+see :meth:`Problem.transversality_velocity_costate_norm`), integrate the state-costate system
+backwards for a time of flight T, and keep the trajectory if its start lies in the box the
+environments' initial-condition errors cover (the paper's Table "Stochastic Errors"). A dataset is
+made of bundles, each one perturbation size and one time of flight (T = factor x nominal tf).
+Every trajectory ends at the nominal final state: for Earth-Mars, Mars' state at the nominal
+arrival epoch (as in the paper: the dataset's target does not move), so T != tf shifts the
+departure epoch by tf - T.
+
+Integration: heyoka's ``taylor_adaptive_batch`` (SIMD lanes), one ``propagate_grid`` per batch on
+the 100 sample times (backwards from tf to tf - T); the control at the samples comes from the
+compiled control law (:meth:`Problem.evaluate`).
+
+On-disk format (a directory; readable without running code: JSON and ``numpy.load(...,
+allow_pickle=False)``):
+
+* ``manifest.json``: ``format`` ("spacegc-envs/bgoe"), ``version`` 1, ``scenario``, ``units``
+  (length_m, time_s, mass_kg), ``state_names``, ``samples`` (points per trajectory),
+  ``bundles`` (perturbation, tf_factor, count, attempted, qualified: how many of the
+  attempted started in the box (and stayed above ground), accepted: those kept), ``chunks`` (file names and
+  row counts), ``box`` (the initial-condition box, non-dimensional), ``epsilon``.
+* ``chunk_00000.npz`` ...: per trajectory i and sample j (time increasing from the start):
+  ``state`` (N, S, n) float32 (x, y, z, vx, vy, vz[, m], non-dimensional), ``throttle`` (N, S)
+  float32, ``direction`` (N, S, 3) float32 (unit thrust direction), ``time_to_go`` (N, S) float32
+  (non-dimensional), ``bundle`` (N,) int16, and in float64 for exact reproduction:
+  ``initial_state`` (N, n), ``final_costates`` (N, n), ``time_of_flight`` (N,),
+  ``hamiltonian`` (N,) (its mean along the trajectory) and ``hamiltonian_spread`` (N,) (max - min).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import heyoka as hy
+import numpy as np
+
+from spacegc_envs.dynamics import STATE_NAMES
+from spacegc_envs.expert.pontryagin import Problem
+from spacegc_envs.expert.solutions import Solution, load_solution
+from spacegc_envs.scenarios import SurfaceEvent
+
+FORMAT = "spacegc-envs/bgoe"
+VERSION = 1
+SAMPLES = 100
+# Measured on this 2-core machine (benchmarks/bgoe_speed.py): 8 lanes beat heyoka's recommended
+# SIMD size (4) by ~30 % (Python overhead per call is halved); tol 1e-12 instead of machine
+# epsilon gains 10-50 % and keeps H constant to ~1e-11 (the samples are stored in float32).
+DEFAULT_BATCH = 8
+DEFAULT_TOLERANCE = 1e-12
+
+# The initial-condition errors of the environments (paper, Table "Stochastic Errors"), SI:
+# uniform +-dr, +-dv per component about the nominal start.
+IC_BOX_SI = {
+    "gtoc11": (500_000e3, 250.0),
+    "earth_mars": (100_000e3, 50.0),
+    "psyche": (165.0, 8.5),
+    "67p": (4.5e3, 0.5),
+}
+
+
+@dataclass(frozen=True)
+class Bundle:
+    """One bundle: relative costate perturbation size, T / nominal tf and the trajectory count."""
+
+    perturbation: float
+    tf_factor: float
+    count: int
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.perturbation) and self.perturbation >= 0):
+            raise ValueError(f"perturbation must be >= 0, got {self.perturbation!r}")
+        if not (math.isfinite(self.tf_factor) and self.tf_factor > 0):
+            raise ValueError(f"tf_factor must be > 0, got {self.tf_factor!r}")
+        if not (isinstance(self.count, int) and self.count >= 1):
+            raise ValueError(f"count must be a positive int, got {self.count!r}")
+
+
+def _bundles(sizes, factors, count) -> tuple[Bundle, ...]:
+    return tuple(Bundle(p, f, count) for p, f in zip(sizes, factors, strict=True))
+
+
+# The paper's bundle counts (A: 4 x 100,000; B and Psyche: 7 x 50,000; 67P: 6 x 40,000); the
+# perturbation sizes and tf factors are ours (the paper does not list them), chosen so that the
+# starts fill the initial-condition box at a useful acceptance rate (README, measured).
+DEFAULT_BUNDLES = {
+    # Extremely sensitive (4.6 yr, a 500,000 km box): relative perturbations of 1e-6 .. 8e-6
+    # put 89 % .. 11 % of the starts in the box (measured, 200 samples each).
+    "gtoc11": _bundles((1e-6, 2e-6, 4e-6, 8e-6), (1.0, 0.99999, 1.0, 1.00001), 100_000),
+    "earth_mars": _bundles(
+        (5e-6, 1e-5, 2e-5, 4e-5, 1e-5, 1e-5, 2e-5),
+        (1.0, 1.0, 1.0, 1.0, 0.9999, 1.0001, 1.0),
+        50_000,
+    ),
+    "psyche": _bundles(
+        (2e-5, 5e-5, 1e-4, 2e-4, 5e-5, 5e-5, 1e-4),
+        (1.0, 1.0, 1.0, 1.0, 0.999, 1.001, 1.0),
+        50_000,
+    ),
+    "67p": _bundles(
+        (2.5e-4, 5e-4, 1e-3, 2e-3, 1e-3, 1e-3),
+        (1.0, 1.0, 1.0, 1.0, 0.99, 1.01),
+        40_000,
+    ),
+}
+
+
+def ic_box(problem: Problem) -> tuple[float, float]:
+    """(dr, dv) of the initial-condition box, non-dimensional."""
+    dr, dv = IC_BOX_SI[problem.scenario.name]
+    units = problem.scenario.units
+    return dr / units.length_m, dv / units.velocity_m_s
+
+
+class Generator:
+    """Backward generation from one nominal solution, on a compiled batch integrator."""
+
+    def __init__(
+        self,
+        solution: Solution | str,
+        batch_size: int | None = None,
+        tolerance: float | None = DEFAULT_TOLERANCE,
+        samples: int = SAMPLES,
+    ) -> None:
+        self.solution = load_solution(solution) if isinstance(solution, str) else solution
+        self.problem = self.solution.problem
+        self.n = self.problem.n
+        if samples < 2:
+            raise ValueError(f"samples must be >= 2, got {samples!r}")
+        self.samples = samples
+        self.batch_size = batch_size or DEFAULT_BATCH
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size!r}")
+        self.ta = self.problem.batch_integrator(self.batch_size, tolerance=tolerance)
+        self.box = ic_box(self.problem)
+        # Landings: drop trajectories that dip below the surface before the end (the problem
+        # has no altitude constraint, see expert/surface.py). None: no model installed.
+        self.altitude = None
+        if isinstance(self.problem.scenario.event, SurfaceEvent):
+            from spacegc_envs.expert.surface import altitude_function
+
+            try:
+                self.altitude = altitude_function(self.problem.scenario.name)[0]
+            except FileNotFoundError:
+                self.altitude = None
+
+    # -- perturbing the final costates ---------------------------------------------------------
+    def perturbed_final_costates(
+        self, perturbation: float, count: int, rng: np.random.Generator
+    ) -> np.ndarray:
+        """(count, n) final costates near the nominal, transversality kept."""
+        n = self.n
+        nominal = self.solution.final_costates
+        lam = np.tile(nominal, (count, 1))
+        # Relative to each block's size, so that both blocks move by comparable fractions.
+        for block in (slice(0, 3), slice(3, 6)):
+            size = np.linalg.norm(nominal[block])
+            lam[:, block] += perturbation * size * rng.normal(size=(count, 3))
+        if n == 7:
+            lam[:, 6] = 0.0  # free final mass
+        if self.problem.time_optimal:
+            final = np.tile(self.solution.final_state, (count, 1))
+            norm = self.problem.transversality_velocity_costate_norm(lam[:, :3], lam[:, 3:6], final)
+            lam[:, 3:6] *= (norm / np.linalg.norm(lam[:, 3:6], axis=1))[:, None]
+        return lam
+
+    # -- one batch of backward integrations ----------------------------------------------------
+    def integrate(self, final_costates: np.ndarray, duration: float):
+        """Backward integration of len(final_costates) extremals over ``duration``.
+
+        Returns (z (count, samples, 2n) in increasing time, ok (count,) bool).
+        """
+        B, n = self.batch_size, self.n
+        count = len(final_costates)
+        tf = self.solution.time_of_flight
+        grid_1d = tf - duration + np.linspace(0.0, duration, self.samples)
+        grid_1d[-1] = tf
+        grid = np.repeat(grid_1d[::-1, None], B, axis=1)  # backwards, lanes in columns
+        out = np.full((count, self.samples, 2 * n), np.nan)
+        ok = np.zeros(count, dtype=bool)
+        final_state = self.solution.final_state
+        for start in range(0, count, B):
+            lanes = min(B, count - start)
+            state = np.empty((2 * n, B))
+            state[:n] = final_state[:, None]
+            lam = np.empty((B, n))
+            lam[:lanes] = final_costates[start : start + lanes]
+            lam[lanes:] = final_costates[start]  # padding lanes repeat a real one
+            state[n:] = lam.T
+            self.ta.set_time(np.full(B, tf))
+            self.ta.state[:] = state
+            if not self.problem.time_optimal:
+                self.ta.pars[0, :] = self.solution.epsilon
+            values = self.ta.propagate_grid(grid)[-1]  # (samples, 2n, B), backwards
+            good = np.array(
+                [res[0] == hy.taylor_outcome.time_limit for res in self.ta.propagate_res[:lanes]]
+            )
+            z = np.moveaxis(values[::-1, :, :lanes], 2, 0)
+            good &= np.all(np.isfinite(z), axis=(1, 2))
+            out[start : start + lanes] = z
+            ok[start : start + lanes] = good
+        return out, ok
+
+    def in_box(self, z: np.ndarray) -> np.ndarray:
+        """Whether each trajectory's start lies in the initial-condition box."""
+        x0 = self.problem.x0
+        dr, dv = self.box
+        start = z[:, 0, :6]
+        inside_r = np.all(np.abs(start[:, :3] - x0[:3]) <= dr, axis=1)
+        inside_v = np.all(np.abs(start[:, 3:6] - x0[3:6]) <= dv, axis=1)
+        return inside_r & inside_v & np.all(np.isfinite(start), axis=1)
+
+    def above_surface(self, z: np.ndarray) -> np.ndarray:
+        """Whether each trajectory stays above the surface (all samples but the last)."""
+        if self.altitude is None or len(z) == 0:
+            return np.ones(len(z), dtype=bool)
+        points = z[:, :-1, :3].reshape(-1, 3) * self.problem.scenario.units.length_m
+        h = np.asarray(self.altitude(points), dtype=float).reshape(len(z), -1)
+        return np.all(h > -1.0, axis=1)
+
+    def bundle(
+        self,
+        bundle: Bundle,
+        rng: np.random.Generator,
+        batch: int = 256,
+        max_attempts: int | None = None,
+        progress=None,
+    ) -> Iterator[tuple[dict[str, np.ndarray], dict[str, int]]]:
+        """Yield (arrays, tally) for accepted trajectories, ``batch`` candidates at a time.
+
+        ``tally``: ``attempted`` candidates so far and how many of them ``qualified`` (start in
+        the box, above ground), before the last batch is cut to the bundle's count.
+        """
+        duration = bundle.tf_factor * self.solution.time_of_flight
+        accepted = 0
+        attempted = 0
+        qualified = 0
+        limit = max_attempts if max_attempts is not None else 200 * bundle.count
+        while accepted < bundle.count and attempted < limit:
+            lam = self.perturbed_final_costates(bundle.perturbation, batch, rng)
+            valid = np.all(np.isfinite(lam), axis=1)
+            z, ok = self.integrate(lam[valid], duration)
+            attempted += batch
+            keep = ok & self.in_box(z)
+            keep[keep] = self.above_surface(z[keep])
+            qualified += int(np.count_nonzero(keep))
+            z, lam_kept = z[keep], lam[valid][keep]
+            z, lam_kept = z[: bundle.count - accepted], lam_kept[: bundle.count - accepted]
+            accepted += len(z)
+            if progress is not None:
+                progress.update(len(z))
+            if len(z):
+                tally = {"attempted": attempted, "qualified": qualified}
+                yield self.arrays(z, lam_kept, duration), tally
+
+    def arrays(self, z: np.ndarray, final_costates: np.ndarray, duration: float) -> dict:
+        """The stored arrays of trajectories z (N, samples, 2n)."""
+        n = self.n
+        ev = self.problem.evaluate(z, self.solution.epsilon, with_rhs=False)
+        times = np.linspace(0.0, duration, self.samples)
+        h = ev["hamiltonian"]
+        return {
+            "state": z[:, :, :n].astype(np.float32),
+            "throttle": ev["throttle"].astype(np.float32),
+            "direction": ev["direction"].astype(np.float32),
+            "time_to_go": np.tile((duration - times).astype(np.float32), (len(z), 1)),
+            "initial_state": z[:, 0, :n].copy(),
+            "final_costates": final_costates.copy(),
+            "time_of_flight": np.full(len(z), duration),
+            "hamiltonian": h.mean(axis=1),
+            "hamiltonian_spread": h.max(axis=1) - h.min(axis=1),
+        }
+
+
+def generate(
+    solution: Solution | str,
+    out_dir: str | Path,
+    bundles: tuple[Bundle, ...] | None = None,
+    seed: int = 0,
+    chunk_size: int = 50_000,
+    batch_size: int | None = None,
+    progress: bool = True,
+    max_attempts_factor: int = 200,
+) -> dict:
+    """Write a BGOE dataset to ``out_dir`` (chunks + manifest); returns the manifest."""
+    generator = Generator(solution, batch_size=batch_size)
+    problem = generator.problem
+    name = problem.scenario.name
+    bundles = DEFAULT_BUNDLES[name] if bundles is None else tuple(bundles)
+    if not bundles:
+        raise ValueError("bundles must not be empty")
+    if chunk_size < 1:
+        raise ValueError(f"chunk_size must be >= 1, got {chunk_size!r}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    chunks: list[dict] = []
+    pending: list[dict] = []
+    pending_rows = 0
+
+    def flush() -> None:
+        nonlocal pending, pending_rows
+        if not pending:
+            return
+        merged = {k: np.concatenate([p[k] for p in pending]) for k in pending[0]}
+        filename = f"chunk_{len(chunks):05d}.npz"
+        np.savez(out / filename, **merged)
+        chunks.append({"file": filename, "rows": len(merged["state"])})
+        pending, pending_rows = [], 0
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=sum(b.count for b in bundles), desc=f"BGOE {name}", unit="traj")
+    bundle_reports = []
+    for index, bundle in enumerate(bundles):
+        tally = {"attempted": 0, "qualified": 0}
+        accepted = 0
+        for arrays, latest in generator.bundle(
+            bundle, rng, max_attempts=max_attempts_factor * bundle.count, progress=bar
+        ):
+            tally = latest
+            arrays["bundle"] = np.full(len(arrays["state"]), index, dtype=np.int16)
+            # Split at chunk boundaries so that every chunk has chunk_size rows but the last.
+            while arrays is not None:
+                room = chunk_size - pending_rows
+                head = {k: v[:room] for k, v in arrays.items()}
+                rest = {k: v[room:] for k, v in arrays.items()}
+                pending.append(head)
+                pending_rows += len(head["state"])
+                accepted += len(head["state"])
+                if pending_rows >= chunk_size:
+                    flush()
+                arrays = rest if len(rest["state"]) else None
+        bundle_reports.append({**asdict(bundle), **tally, "accepted": accepted})
+    flush()
+    if bar is not None:
+        bar.close()
+    units = problem.scenario.units
+    manifest = {
+        "format": FORMAT,
+        "version": VERSION,
+        "scenario": name,
+        "units": {"length_m": units.length_m, "time_s": units.time_s, "mass_kg": units.mass_kg},
+        "state_names": list(STATE_NAMES[: problem.n]),
+        "samples": generator.samples,
+        "epsilon": generator.solution.epsilon,
+        "box": {"dr": generator.box[0], "dv": generator.box[1]},
+        "nominal_time_of_flight": generator.solution.time_of_flight,
+        "seed": seed,
+        "bundles": bundle_reports,
+        "chunks": chunks,
+        "arrays": {
+            "state": "float32 (N, samples, n)",
+            "throttle": "float32 (N, samples)",
+            "direction": "float32 (N, samples, 3)",
+            "time_to_go": "float32 (N, samples)",
+            "bundle": "int16 (N,)",
+            "initial_state": "float64 (N, n)",
+            "final_costates": "float64 (N, n)",
+            "time_of_flight": "float64 (N,)",
+            "hamiltonian": "float64 (N,)",
+            "hamiltonian_spread": "float64 (N,)",
+        },
+    }
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
+    return manifest
+
+
+def read_manifest(directory: str | Path) -> dict:
+    path = Path(directory) / "manifest.json"
+    manifest = json.loads(path.read_text())
+    if manifest.get("format") != FORMAT or manifest.get("version") != VERSION:
+        raise ValueError(
+            f"{path}: format {manifest.get('format')!r} v{manifest.get('version')!r}, "
+            f"expected {FORMAT!r} v{VERSION}"
+        )
+    return manifest
+
+
+def load_arrays(directory: str | Path) -> dict[str, np.ndarray]:
+    """All chunks of a dataset, concatenated (numpy, no pickle)."""
+    manifest = read_manifest(directory)
+    parts = []
+    for chunk in manifest["chunks"]:
+        with np.load(Path(directory) / chunk["file"], allow_pickle=False) as data:
+            parts.append({k: data[k] for k in data.files})
+    if not parts:
+        raise ValueError(f"{directory}: the dataset has no chunks")
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def torch_dataset(directory: str | Path, with_mass: bool | None = None):
+    """A ``torch.utils.data.Dataset`` of (observation, target) samples (torch imported here).
+
+    Observation: the state (n,) at a sample point; target: (throttle, direction) (4,) for the
+    mass cases, the direction (3,) for the time-optimal case. Every sample point of every
+    trajectory is one item, as behavioural cloning uses them.
+    """
+    import torch
+
+    arrays = load_arrays(directory)
+    manifest = read_manifest(directory)
+    n = len(manifest["state_names"])
+    with_mass = (n == 7) if with_mass is None else with_mass
+    states = torch.from_numpy(arrays["state"].reshape(-1, n))
+    direction = torch.from_numpy(arrays["direction"].reshape(-1, 3))
+    if with_mass:
+        throttle = torch.from_numpy(arrays["throttle"].reshape(-1, 1))
+        targets = torch.cat([throttle, direction], dim=1)
+    else:
+        targets = direction
+    time_to_go = torch.from_numpy(arrays["time_to_go"].reshape(-1))
+
+    class BGOEDataset(torch.utils.data.Dataset):
+        """State -> optimal control pairs of a BGOE dataset (``.time_to_go`` alongside)."""
+
+        def __init__(self) -> None:
+            self.states, self.targets, self.time_to_go = states, targets, time_to_go
+
+        def __len__(self) -> int:
+            return int(self.states.shape[0])
+
+        def __getitem__(self, index):
+            return self.states[index], self.targets[index]
+
+    return BGOEDataset()

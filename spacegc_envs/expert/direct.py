@@ -1,0 +1,345 @@
+"""The independent check: direct multiple shooting with piecewise-constant controls (SLSQP).
+
+Nothing here uses costates. The transfer is cut into N equal segments; on segment k the control
+is constant: a throttle sigma_k in [0, 1] (mass cases; 1 for GTOC11) and a thrust direction
+given by two angles, d = (cos phi cos theta, cos phi sin theta, sin phi)::
+
+    v' = ... + c_T sigma d / m,    m' = -c_m sigma
+
+The angles make the direction a unit vector by construction, so the only constraints besides
+simple bounds are the continuity defects and the rendezvous (a |d| = 1 equality or a convexified
+|tau| <= sigma cone, both tried first, left SLSQP zigzagging on coast arcs, where their gradient
+vanishes). The directions here stay away from the poles phi = +-pi/2, where theta degenerates.
+Decision variables: the node states X_1..X_M (X_0 is the initial state; a node every K = N / M
+segments), the controls and, for GTOC11, tf. Constraints: the defects F(X_j, u) - X_{j+1} = 0
+(F: heyoka propagations over the K segments of the arc, Jacobians from the variational equations
+with respect to state and runtime parameters, chained), rendezvous with the target at tf.
+Objective: -m_N, or tf. Solved by scipy's SLSQP (dense: O(variables^3) per iteration, hence few
+nodes).
+
+The equations of motion are :func:`spacegc_envs.dynamics.equations_of_motion` with the
+zero-order-hold control of the environments (:func:`spacegc_envs.dynamics.zoh_control`): only
+the control parametrisation and the optimiser differ from the indirect method, so agreement
+between the two is a check of the optimum. A piecewise-constant control can only do worse than
+the continuous optimum, by an amount that shrinks with N (the switching segments carry an
+intermediate throttle).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import heyoka as hy
+import numpy as np
+from scipy.optimize import minimize
+
+from spacegc_envs.dynamics import equations_of_motion, zoh_control
+from spacegc_envs.expert.pontryagin import Problem
+
+
+@dataclass
+class DirectResult:
+    """The optimised transcription (non-dimensional)."""
+
+    nodes: np.ndarray  # (N + 1, n) node states, X_0 = x0
+    controls: np.ndarray  # (N, 4): sigma, tau (time case: sigma = |tau|)
+    tf: float
+    objective: float  # m_f / m0 (mass) or tf (time)
+    max_defect: float
+    success: bool
+    message: str
+    iterations: int
+
+    @property
+    def final_mass_fraction(self) -> float:
+        return float(self.nodes[-1, 6]) if self.nodes.shape[1] == 7 else 1.0
+
+
+class DirectTranscription:
+    """Multiple shooting of one problem on N piecewise-constant control segments."""
+
+    def __init__(
+        self,
+        problem: Problem,
+        segments: int,
+        nodes: int = 4,
+        tolerance: float = 1e-13,
+        fixed_time: bool | None = None,
+    ) -> None:
+        """``fixed_time=True`` on the time-optimal case gives it a free throttle and a fixed tf
+        (a minimum-energy stage for naive starts); by default tf is free there."""
+        if not (isinstance(segments, int) and segments >= 2):
+            raise ValueError(f"segments must be an int >= 2, got {segments!r}")
+        if not (isinstance(nodes, int) and nodes >= 1 and segments % nodes == 0):
+            raise ValueError(f"nodes must be an int >= 1 dividing segments, got {nodes!r}")
+        # Few nodes: SLSQP's dense subproblem costs O(variables^3), and the controls already
+        # number 4 N; a node every K segments keeps the arcs short enough to stay well posed.
+        self.M = nodes
+        self.K = segments // nodes
+        self.problem = problem
+        self.N = segments
+        self.n = problem.n
+        self.free_tf = problem.time_optimal and not fixed_time
+        self.has_throttle = self.n == 7 or not self.free_tf
+        throttle, direction = zoh_control()
+        system = equations_of_motion(problem.constants, throttle, direction)
+        vsys = hy.var_ode_sys(system, hy.var_args.vars | hy.var_args.params, order=1)
+        init = np.zeros(self.n)
+        init[0], init[4] = 1.0, 1.0
+        if self.n == 7:
+            init[6] = 1.0
+        self.ta = hy.taylor_adaptive(vsys, init, tol=tolerance, compact_mode=True, pars=np.zeros(4))
+        self._var_init = self.ta.state[self.n :].copy()
+        self._rhs = hy.cfunc([r for _, r in system], vars=[v for v, _ in system])
+
+    # -- layout of the decision vector ---------------------------------------------------------
+    # w = [node states X_1..X_M (M x n), controls (N x k), (tf)]; node j sits at the start of
+    # segment j K (K = segments per node), X_M is the final state.
+    @property
+    def n_controls(self) -> int:
+        """Per segment: (sigma, theta, phi), or (theta, phi) for the time-optimal case."""
+        return 3 if self.has_throttle else 2
+
+    def pack(self, nodes: np.ndarray, controls: np.ndarray, tf: float | None) -> np.ndarray:
+        """Decision vector from node states (N + 1, n) and controls (N, 4) = (sigma, d)."""
+        d = controls[:, 1:] / np.maximum(
+            np.linalg.norm(controls[:, 1:], axis=1, keepdims=True), 1e-300
+        )
+        theta = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+        phi = np.arcsin(np.clip(d[:, 2], -1.0, 1.0))
+        angles = np.column_stack([theta, phi])
+        if self.has_throttle:
+            angles = np.column_stack([np.clip(controls[:, 0], 0.0, 1.0), angles])
+        parts = [nodes[self.K :: self.K].ravel(), angles.ravel()]
+        if self.free_tf:
+            parts.append([tf])
+        return np.concatenate(parts)
+
+    def _angles(self, w: np.ndarray) -> np.ndarray:
+        M, n, N, k = self.M, self.n, self.N, self.n_controls
+        return w[M * n : M * n + N * k].reshape(N, k)
+
+    def unpack(self, w: np.ndarray):
+        """(nodes (M + 1, n), controls (N, 4) = (sigma, unit direction), tf)."""
+        N, n, M = self.N, self.n, self.M
+        nodes = np.vstack([self.problem.x0, w[: M * n].reshape(M, n)])
+        c = self._angles(w)
+        sigma = c[:, 0] if self.has_throttle else np.ones(N)
+        theta, phi = c[:, -2], c[:, -1]
+        d = np.column_stack([np.cos(phi) * np.cos(theta), np.cos(phi) * np.sin(theta), np.sin(phi)])
+        tf = float(w[-1]) if self.free_tf else self._tf
+        return nodes, np.column_stack([sigma, d]), tf
+
+    def _control_jacobian(self, sens_pars: np.ndarray, angles: np.ndarray) -> np.ndarray:
+        """d(end state)/d(segment's decision controls) from d/d(throttle, d) (n, 4)."""
+        theta, phi = angles[-2], angles[-1]
+        d_theta = np.array([-np.cos(phi) * np.sin(theta), np.cos(phi) * np.cos(theta), 0.0])
+        d_phi = np.array([-np.sin(phi) * np.cos(theta), -np.sin(phi) * np.sin(theta), np.cos(phi)])
+        cols = [sens_pars[:, 1:] @ d_theta, sens_pars[:, 1:] @ d_phi]
+        if self.has_throttle:
+            cols.insert(0, sens_pars[:, 0])
+        return np.column_stack(cols)
+
+    # -- one segment --------------------------------------------------------------------------
+    def _segment(self, x: np.ndarray, control: np.ndarray, h: float):
+        n, ta = self.n, self.ta
+        ta.time = 0.0
+        ta.state[:n] = x
+        ta.state[n:] = self._var_init
+        ta.pars[:] = control
+        ta.propagate_until(h)
+        end = ta.state[:n].copy()
+        sens = ta.state[n:].reshape(n, -1)
+        return end, sens[:, :n], sens[:, n:]
+
+    def trajectory(self, w: np.ndarray) -> np.ndarray:
+        """The states at all N + 1 segment boundaries, propagated from the nodes of w."""
+        nodes, controls, tf = self.unpack(w)
+        out = [nodes[0]]
+        for j in range(self.M):
+            x = nodes[j]
+            for i in range(j * self.K, (j + 1) * self.K):
+                x = self._segment(x, controls[i], tf / self.N)[0]
+                out.append(x)
+        return np.array(out)
+
+    def _evaluate(self, w: np.ndarray):
+        N, n, k, M, K = self.N, self.n, self.n_controls, self.M, self.K
+        nodes, controls, tf = self.unpack(w)
+        angles = self._angles(w)
+        h = tf / N
+        defects = np.empty((M, n))
+        jac = np.zeros((M * n, w.size))
+        for j in range(M):
+            x = nodes[j]
+            d_node = np.eye(n)
+            d_controls = []
+            d_tf = np.zeros(n)
+            for i in range(j * K, (j + 1) * K):
+                x, a, b = self._segment(x, controls[i], h)
+                # Chain rule through the segments of this node's arc.
+                d_node = a @ d_node
+                d_controls = [a @ d for d in d_controls]
+                d_controls.append(self._control_jacobian(b, angles[i]))
+                if self.free_tf:
+                    d_tf = a @ d_tf + self._rhs(x, pars=controls[i]).ravel() / N
+            defects[j] = x - nodes[j + 1]
+            rows = slice(j * n, (j + 1) * n)
+            if j > 0:
+                jac[rows, (j - 1) * n : j * n] = d_node
+            jac[rows, j * n : (j + 1) * n] -= np.eye(n)
+            for i, d in zip(range(j * K, (j + 1) * K), d_controls, strict=True):
+                jac[rows, M * n + i * k : M * n + (i + 1) * k] = d
+            if self.free_tf:
+                jac[rows, -1] = d_tf
+        return defects.ravel(), jac
+
+    # -- the optimisation ---------------------------------------------------------------------
+    def solve(
+        self,
+        nodes: np.ndarray,
+        controls: np.ndarray,
+        tf: float,
+        maxiter: int = 400,
+        ftol: float = 1e-10,
+        energy: bool = False,
+    ) -> DirectResult:
+        """Optimise from an initial guess: node states (N + 1, n), controls (N, 4), tf.
+
+        ``energy=True`` (mass cases) minimises sum(sigma_k^2) instead of the propellant: a smooth,
+        convex-in-the-control stage that finds the right basin from a naive guess, whose result
+        then starts the propellant (m_f) optimisation.
+        """
+        N, n, M = self.N, self.n, self.M
+        p = self.problem
+        if nodes.shape != (N + 1, n) or controls.shape != (N, 4):
+            raise ValueError(
+                f"guess shapes must be nodes {(N + 1, n)} and controls {(N, 4)}, "
+                f"got {nodes.shape} and {controls.shape}"
+            )
+        self._tf = float(tf)
+        w0 = self.pack(nodes, controls, tf)
+        cache: dict = {}
+
+        def defects(w):
+            key = w.tobytes()
+            if cache.get("key") != key:
+                cache["key"] = key
+                cache["value"] = self._evaluate(w)
+            return cache["value"]
+
+        def terminal(w):
+            nodes_, _, tf_ = self.unpack(w)
+            return nodes_[-1, :6] - p.target_state(tf_)
+
+        def terminal_jac(w):
+            jac = np.zeros((6, w.size))
+            jac[:, (M - 1) * n : (M - 1) * n + 6] = np.eye(6)
+            # The GTOC11 target is fixed in its frame; the mass cases have a fixed tf.
+            return jac
+
+        if energy and not self.has_throttle:
+            raise ValueError("energy=True needs a throttle: a mass case, or fixed_time=True")
+        if self.free_tf:
+
+            def objective(w):
+                return w[-1], np.eye(1, w.size, w.size - 1).ravel()
+
+        elif energy:
+            sigma_at = M * n + self.n_controls * np.arange(N)
+
+            def objective(w):
+                g = np.zeros(w.size)
+                g[sigma_at] = 2.0 * w[sigma_at] / N
+                return float(np.sum(w[sigma_at] ** 2) / N), g
+
+        else:
+
+            def objective(w):
+                g = np.zeros(w.size)
+                g[(M - 1) * n + 6] = -1.0
+                return -w[(M - 1) * n + 6], g
+
+        bounds = [(None, None)] * (M * n)
+        for _ in range(N):
+            if self.has_throttle:
+                bounds.append((0.0, 1.0))
+            bounds += [(None, None), (-0.5 * np.pi, 0.5 * np.pi)]
+        if self.free_tf:
+            bounds.append((0.5 * tf, 2.0 * tf))
+        constraints = [
+            {"type": "eq", "fun": lambda w: defects(w)[0], "jac": lambda w: defects(w)[1]},
+            {"type": "eq", "fun": terminal, "jac": terminal_jac},
+        ]
+        result = minimize(
+            objective,
+            w0,
+            jac=True,
+            method="SLSQP",
+            bounds=bounds,
+            constraints=constraints,
+            options={"maxiter": maxiter, "ftol": ftol},
+        )
+        _, controls_, tf_ = self.unpack(result.x)
+        nodes_ = self.trajectory(result.x)
+        max_defect = float(
+            max(np.max(np.abs(defects(result.x)[0])), np.max(np.abs(terminal(result.x))))
+        )
+        objective_value = tf_ if p.time_optimal else float(nodes_[-1, 6])
+        if energy:
+            objective_value = float(result.fun)
+        return DirectResult(
+            nodes=nodes_,
+            controls=controls_,
+            tf=tf_,
+            objective=objective_value,
+            max_defect=max_defect,
+            success=bool(result.success and max_defect < 1e-7),
+            message=str(result.message),
+            iterations=int(result.nit),
+        )
+
+
+def guess_from_indirect(problem: Problem, solution, segments: int):
+    """Node states and segment-mean controls sampled from an indirect solution (warm start)."""
+    from spacegc_envs.expert.solutions import propagate_solution
+
+    tf = solution.time_of_flight
+    fine = 20
+    times = np.linspace(0.0, tf, segments * fine + 1)
+    _, z = propagate_solution(solution, times)
+    ev = problem.evaluate(z, solution.epsilon)
+    nodes = z[::fine, : problem.n].copy()
+    throttle = ev["throttle"][:-1].reshape(segments, fine).mean(axis=1)
+    thrust = (ev["throttle"][:, None] * ev["direction"])[:-1].reshape(segments, fine, 3).mean(1)
+    controls = np.column_stack([throttle, thrust])
+    if problem.time_optimal:
+        norms = np.linalg.norm(thrust, axis=1, keepdims=True)
+        controls = np.column_stack([np.ones(segments), thrust / np.maximum(norms, 1e-12)])
+    return nodes, controls, tf
+
+
+def guess_naive(problem: Problem, segments: int, tf: float, seed: int | None = None):
+    """A guess that knows nothing of the optimum: nodes blended from a coast forwards from x0 and
+    a coast backwards from the target (weight t / tf), constant half throttle along the
+    velocity-to-target difference (``seed=None``) or along a random direction."""
+    n = problem.n
+    system = equations_of_motion(problem.constants, hy.expression(0.0), (0.0, 0.0, 0.0))
+    ta = hy.taylor_adaptive(system, problem.x0)
+    times = np.linspace(0.0, tf, segments + 1)
+    forward = ta.propagate_grid(times)[-1][:, :n]
+    target = problem.target_state(tf)
+    end = np.concatenate([target, problem.x0[6:]])
+    ta_back = hy.taylor_adaptive(system, end, time=tf)
+    backward = ta_back.propagate_grid(times[::-1])[-1][::-1, :n]
+    weight = (times / tf)[:, None]
+    nodes = (1.0 - weight) * forward + weight * backward
+    if n == 7:
+        nodes[:, 6] = 1.0
+    if seed is None:
+        direction = target[3:6] - forward[-1, 3:6]
+    else:
+        direction = np.random.default_rng(seed).normal(size=3)
+    direction = direction / max(np.linalg.norm(direction), 1e-12)
+    controls = np.tile(np.concatenate([[0.5], 0.5 * direction]), (segments, 1))
+    return nodes, controls, tf

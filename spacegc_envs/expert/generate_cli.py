@@ -1,0 +1,57 @@
+"""``spacegc-envs generate``: write a BGOE dataset of optimal trajectories for behavioural cloning.
+
+Example: ``spacegc-envs generate psyche --out data/psyche --quick`` (a few hundred trajectories
+per bundle, seconds); without ``--quick`` the paper's bundle sizes (minutes to hours).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+QUICK_COUNT = 200
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "scenario", help="gtoc11, earth_mars, psyche or 67p (or a solution .json file)"
+    )
+    parser.add_argument("--out", required=True, help="output directory (created)")
+    parser.add_argument(
+        "--quick", action="store_true", help=f"{QUICK_COUNT} trajectories per bundle"
+    )
+    parser.add_argument("--count", type=int, default=None, help="trajectories per bundle")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--chunk-size", type=int, default=50_000, help="rows per chunk file")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from spacegc_envs.expert.bgoe import DEFAULT_BUNDLES, generate
+    from spacegc_envs.expert.solutions import load_solution
+
+    solution = load_solution(args.scenario)
+    bundles = DEFAULT_BUNDLES[solution.scenario]
+    count = QUICK_COUNT if args.quick else args.count
+    if count is not None:
+        if count < 1:
+            raise ValueError(f"--count must be >= 1, got {count!r}")
+        bundles = tuple(replace(b, count=count) for b in bundles)
+    manifest = generate(
+        solution,
+        args.out,
+        bundles=bundles,
+        seed=args.seed,
+        chunk_size=args.chunk_size,
+        progress=not args.no_progress,
+    )
+    total = sum(c["rows"] for c in manifest["chunks"])
+    print(f"wrote {total} trajectories in {len(manifest['chunks'])} chunk(s) to {args.out}")
+    for b in manifest["bundles"]:
+        rate = b["qualified"] / max(b["attempted"], 1)
+        print(
+            f"  bundle perturbation {b['perturbation']:g}, tf x {b['tf_factor']:g}: "
+            f"{b['accepted']} kept; {100 * rate:.1f} % of {b['attempted']} candidates qualified"
+        )
+    return 0

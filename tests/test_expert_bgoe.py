@@ -1,0 +1,162 @@
+"""BGOE: a quick generation, its on-disk format, optimality of what it generates, the CLI."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from spacegc_envs.expert.bgoe import (
+    Bundle,
+    Generator,
+    generate,
+    load_arrays,
+    read_manifest,
+    torch_dataset,
+)
+from spacegc_envs.expert.shooting import Shooter
+from spacegc_envs.expert.solutions import load_solution
+
+
+@pytest.fixture(scope="module")
+def psyche_dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bgoe_psyche")
+    bundles = (Bundle(5e-5, 1.0, 30), Bundle(1e-4, 1.001, 20))
+    manifest = generate("psyche", out, bundles=bundles, seed=1, chunk_size=32, progress=False)
+    return out, manifest
+
+
+def test_quick_generation_writes_documented_chunks(psyche_dataset):
+    out, manifest = psyche_dataset
+    assert manifest == read_manifest(out)
+    assert [c["rows"] for c in manifest["chunks"]] == [32, 18]
+    assert [b["accepted"] for b in manifest["bundles"]] == [30, 20]
+    for b in manifest["bundles"]:
+        assert b["accepted"] <= b["qualified"] <= b["attempted"]
+    for chunk in manifest["chunks"]:
+        with np.load(out / chunk["file"], allow_pickle=False) as data:
+            assert data["state"].dtype == np.float32
+            assert data["state"].shape == (chunk["rows"], 100, 7)
+            assert data["direction"].shape == (chunk["rows"], 100, 3)
+            assert data["initial_state"].dtype == np.float64
+    arrays = load_arrays(out)
+    assert arrays["state"].shape[0] == 50
+    np.testing.assert_allclose(np.linalg.norm(arrays["direction"], axis=-1), 1.0, atol=1e-6)
+    assert np.all((arrays["throttle"] >= 0) & (arrays["throttle"] <= 1))
+    # Time to go runs from the time of flight down to 0.
+    np.testing.assert_allclose(arrays["time_to_go"][:, 0], arrays["time_of_flight"], rtol=1e-6)
+    assert np.all(arrays["time_to_go"][:, -1] == 0)
+    assert np.all(np.diff(arrays["time_to_go"], axis=1) < 0)
+
+
+def test_generated_starts_lie_in_the_initial_condition_box(psyche_dataset):
+    out, manifest = psyche_dataset
+    arrays = load_arrays(out)
+    generator = Generator("psyche")
+    x0 = generator.problem.x0
+    dr, dv = manifest["box"]["dr"], manifest["box"]["dv"]
+    start = arrays["initial_state"]
+    assert np.all(np.abs(start[:, :3] - x0[:3]) <= dr)
+    assert np.all(np.abs(start[:, 3:6] - x0[3:6]) <= dv)
+    # Every trajectory ends on the target (rendezvous).
+    target = generator.problem.target_state(0.0)
+    np.testing.assert_allclose(arrays["state"][:, -1, :6], np.tile(target, (50, 1)), atol=1e-6)
+
+
+def test_hamiltonian_is_constant_along_generated_trajectories(psyche_dataset):
+    out, _ = psyche_dataset
+    arrays = load_arrays(out)
+    # |H| is small here (costates ~ 1/c): compare with the size of its terms, c_m ~ 0.09.
+    assert np.all(arrays["hamiltonian_spread"] < 1e-9)
+
+
+def test_time_optimal_bgoe_keeps_h_zero_and_the_right_sign():
+    generator = Generator("gtoc11")
+    rng = np.random.default_rng(0)
+    lam = generator.perturbed_final_costates(4e-6, 8, rng)
+    z, ok = generator.integrate(lam, generator.solution.time_of_flight)
+    assert ok.all()
+    ev = generator.problem.evaluate(z)
+    # H = l0 + l.f = 0 with l0 = 1 > 0: a minimum-time (not maximum-time) extremal.
+    assert np.max(np.abs(ev["hamiltonian"])) < 1e-9
+    assert np.all(np.sum(z[..., 6:] * ev["rhs"][..., :6], axis=-1) < 0)
+
+
+def test_a_generated_trajectory_is_the_optimum_from_its_start(psyche_dataset):
+    out, _ = psyche_dataset
+    arrays = load_arrays(out)
+    solution = load_solution("psyche")
+    i = int(np.argmax(arrays["bundle"]))  # one with tf != nominal
+    start = arrays["initial_state"][i]
+    tf = float(arrays["time_of_flight"][i])
+    target = solution.problem.target_state(0.0)
+    shooter = Shooter(solution.problem, initial_state=start, final_target=target)
+    guess = solution.initial_costates / shooter.scale
+    result = shooter.solve(guess, solution.epsilon, tf, tol=1e-9)
+    assert result.success
+    np.testing.assert_allclose(result.final[7:], arrays["final_costates"][i], rtol=1e-4, atol=1e-9)
+    assert abs(result.final_mass - arrays["state"][i, -1, 6]) < 1e-6
+
+
+def test_torch_dataset(psyche_dataset):
+    torch = pytest.importorskip("torch")
+    out, _ = psyche_dataset
+    dataset = torch_dataset(out)
+    assert len(dataset) == 50 * 100
+    state, target = dataset[5]
+    assert state.shape == (7,) and target.shape == (4,)
+    assert state.dtype == torch.float32
+
+
+def test_manifest_is_plain_json_and_checked(tmp_path, psyche_dataset):
+    out, _ = psyche_dataset
+    data = json.loads((out / "manifest.json").read_text())
+    assert data["format"] == "spacegc-envs/bgoe" and data["samples"] == 100
+    (tmp_path / "manifest.json").write_text(json.dumps({"format": "x", "version": 1}))
+    with pytest.raises(ValueError, match="format"):
+        read_manifest(tmp_path)
+
+
+def test_bad_bundles_are_refused():
+    with pytest.raises(ValueError, match="perturbation"):
+        Bundle(-1.0, 1.0, 10)
+    with pytest.raises(ValueError, match="tf_factor"):
+        Bundle(0.1, 0.0, 10)
+    with pytest.raises(ValueError, match="count"):
+        Bundle(0.1, 1.0, 0)
+
+
+def test_cli_quick(tmp_path, capsys):
+    from spacegc_envs.expert import generate_cli
+
+    parser = argparse.ArgumentParser()
+    generate_cli.add_arguments(parser)
+    args = parser.parse_args(
+        ["psyche", "--out", str(tmp_path / "d"), "--count", "5", "--no-progress"]
+    )
+    assert generate_cli.run(args) == 0
+    manifest = read_manifest(tmp_path / "d")
+    assert len(manifest["bundles"]) == 7
+    assert sum(c["rows"] for c in manifest["chunks"]) == 35
+    assert "35 trajectories" in capsys.readouterr().out
+    args = parser.parse_args(["psyche", "--out", str(tmp_path / "e"), "--count", "0"])
+    with pytest.raises(ValueError, match="--count"):
+        generate_cli.run(args)
+
+
+def test_a_generated_time_optimal_trajectory_is_the_optimum_from_its_start():
+    generator = Generator("gtoc11")
+    rng = np.random.default_rng(2)
+    lam = generator.perturbed_final_costates(2e-6, 16, rng)
+    duration = generator.solution.time_of_flight
+    z, ok = generator.integrate(lam, duration)
+    i = int(np.nonzero(ok & generator.in_box(z))[0][0])
+    solution = generator.solution
+    shooter = Shooter(solution.problem, initial_state=z[i, 0, :6])
+    guess = solution.initial_costates / np.linalg.norm(solution.initial_costates)
+    result = shooter.solve(np.concatenate([guess, [solution.time_of_flight]]))
+    assert result.success
+    assert abs(result.tf - duration) < 1e-7  # the generated time of flight is the minimum
+    np.testing.assert_allclose(result.final[6:], lam[i], rtol=1e-5)
