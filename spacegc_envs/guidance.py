@@ -14,6 +14,11 @@ for the evaluation runner, not an optimal law: it ignores the propellant cost of
 For the time-optimal objective the engine cannot throttle, and a fixed t_f makes no sense: the
 law then searches, each step, the shortest t_go on a log grid for which |a| <= a_max (the
 earliest arrival the engine can still fly), and thrusts along that command.
+
+For the landings a straight ZEM/ZEV arc cuts through the body, so the law first flies to an
+approach gate (a point above the target along its radius, at rest in the body frame), reached at
+(1 - f) t_f, and then to the target. :data:`APPROACH_GATES` holds the defaults, chosen on the
+nominal case: with them the law lands within the radii on Psyche and 12 m from 67P's target.
 """
 
 from __future__ import annotations
@@ -24,6 +29,10 @@ import numpy as np
 
 from spacegc_envs import astro
 from spacegc_envs.scenarios import Scenario
+from spacegc_envs.targets import make_target
+
+# scenario name -> (gate altitude above the target [m], fraction f of t_f spent after the gate)
+APPROACH_GATES: dict[str, tuple[float, float]] = {"psyche": (10e3, 0.3), "67p": (1000.0, 0.1)}
 
 
 class ZemZevGuidance:
@@ -31,7 +40,8 @@ class ZemZevGuidance:
 
     ``time_of_flight_s`` is the planned arrival time (default: the scenario's reference optimum);
     ``min_time_to_go_fraction`` bounds t_go from below, as a fraction of it, so the gains stay
-    finite near arrival.
+    finite near arrival; ``approach_gate`` is ``(altitude_m, fraction)`` or ``None`` (default: the
+    scenario's entry in :data:`APPROACH_GATES`).
     """
 
     def __init__(
@@ -39,6 +49,7 @@ class ZemZevGuidance:
         scenario: Scenario,
         time_of_flight_s: float | None = None,
         min_time_to_go_fraction: float = 0.02,
+        approach_gate: tuple[float, float] | str | None = "default",
     ) -> None:
         self.scenario = scenario
         units = scenario.units
@@ -55,31 +66,44 @@ class ZemZevGuidance:
         )
         self._fuel_optimal = scenario.objective == "mass"
         self._time_to_go_grid = np.geomspace(self._min_time_to_go, 3 * self._t_final, 60)
-        from spacegc_envs.targets import make_target
-
-        self._target = make_target(
+        self._final_target = make_target(
             scenario.target_motion,
             np.array(scenario.target_position_m) / units.length_m,
             np.array(scenario.target_velocity_m_s) / units.velocity_m_s,
         )
+        if approach_gate == "default":
+            approach_gate = APPROACH_GATES.get(scenario.name)
+        self._gate = None
+        if approach_gate is not None:
+            altitude_m, fraction = approach_gate
+            if not (0.0 < fraction < 1.0) or not math.isfinite(altitude_m):
+                raise ValueError(
+                    f"approach_gate must be (altitude_m, fraction in (0, 1)), got {approach_gate!r}"
+                )
+            target = self._final_target.position
+            gate = target * (1.0 + altitude_m / units.length_m / float(np.linalg.norm(target)))
+            self._gate = (make_target("fixed", gate, np.zeros(3)), (1.0 - fraction) * self._t_final)
 
-    def _command(self, r, v, t: float, time_to_go: float) -> np.ndarray:
-        """The ZEM/ZEV acceleration (inertial) for arrival after ``time_to_go``."""
+    def _command(self, r, v, t: float, time_to_go: float, target) -> np.ndarray:
+        """The ZEM/ZEV acceleration (inertial) for meeting ``target`` after ``time_to_go``."""
         r_coast, v_coast = astro.propagate_kepler(r, v, time_to_go, 1.0)
         t_arrival = t + time_to_go
-        target_r, target_v = self._target.state_at(t_arrival)
+        target_r, target_v = target.state_at(t_arrival)
         target_r, target_v = astro.rotating_to_inertial(target_r, target_v, t_arrival, self._omega)
         return 6.0 * (target_r - r_coast) / time_to_go**2 - 2.0 * (target_v - v_coast) / time_to_go
 
     def __call__(self, observation: np.ndarray, time_of_flight_s: float) -> np.ndarray:
         state = np.asarray(observation, dtype=float)
         t = time_of_flight_s / self.scenario.units.time_s
+        target, t_arrival = self._final_target, self._t_final
+        if self._gate is not None and t < self._gate[1]:
+            target, t_arrival = self._gate
         r, v = astro.rotating_to_inertial(state[:3], state[3:6], t, self._omega)
         if self._fuel_optimal:
-            command = self._command(r, v, t, max(self._t_final - t, self._min_time_to_go))
+            command = self._command(r, v, t, max(t_arrival - t, self._min_time_to_go), target)
         else:
             for time_to_go in self._time_to_go_grid:
-                command = self._command(r, v, t, time_to_go)
+                command = self._command(r, v, t, time_to_go, target)
                 if np.linalg.norm(command) <= self._thrust_acceleration:
                     break
         # Back to the frame the action is expressed in: a pure rotation for accelerations.
