@@ -12,7 +12,7 @@ from spacegc_envs.scenarios import PSYCHE
 
 
 def test_psyche_lands_within_the_convergence_radii_through_its_approach_gate():
-    _, states, info, _, _ = fly("SpaceGC/Psyche-v0")
+    *_, info, _, _ = fly("SpaceGC/Psyche-v0")
     assert info["outcome"] == "target_event" and info["converged"]
     assert 0.85 < info["final_mass_fraction"] < PSYCHE.reference_final_mass_fraction
 
@@ -29,7 +29,7 @@ def test_without_the_gate_the_psyche_arc_hits_the_surface_far_from_the_target():
 
 
 def test_earth_mars_reaches_the_sphere_of_influence():
-    _, _, info, _, _ = fly("SpaceGC/EarthMars-v0")
+    *_, info, _, _ = fly("SpaceGC/EarthMars-v0")
     assert info["outcome"] == "target_event" and info["converged_position"]
 
 
