@@ -34,6 +34,18 @@ def test_shipped_model_metadata(name):
     assert shipped_model_path(name).stat().st_size < 1_000_000
 
 
+# The landing environments' accuracy requirement: held-out samples within the fit band, % of R.
+REQUIRED_HELDOUT_RMS_PCT, REQUIRED_HELDOUT_MAX_PCT = 0.5, 2.0
+
+
+@pytest.mark.parametrize("name", sorted(SOURCES))
+def test_shipped_model_meets_accuracy_requirement(name):
+    errors = load_shipped_model(name).fit_errors
+    assert errors["heldout_rms_pct"] <= REQUIRED_HELDOUT_RMS_PCT
+    assert errors["heldout_max_pct"] <= REQUIRED_HELDOUT_MAX_PCT
+    assert errors["heldout_n"] >= 10_000
+
+
 @pytest.mark.parametrize("name", sorted(SOURCES))
 def test_shipped_model_far_field_positive(name):
     """No spurious zero level between just outside the body and far beyond the start points."""

@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import heyoka as hy
@@ -137,6 +138,51 @@ def test_shapes_and_paths_agree(model):
         model.altitude(np.zeros((4, 2)))
 
 
+def _reference_altitude(model: SurfaceModel, points_m: np.ndarray, sine_layers: set[int]):
+    """The model form written out from the stored weights (rotation 0): |x| - R + R NN(x / R)."""
+    h = points_m / model.mean_radius_m
+    for i, (w, b) in enumerate(zip(model.weights, model.biases, strict=True)):
+        h = h @ w.T + b
+        if i < len(model.weights) - 1:
+            h = np.sin(h) if i in sine_layers else np.tanh(h)
+    return np.linalg.norm(points_m, axis=1) - model.mean_radius_m + model.mean_radius_m * h[:, 0]
+
+
+@pytest.mark.parametrize(
+    ("activation", "sine_layers"), [("sine", {0, 1, 2}), ("sin-tanh", {0}), ("tanh", set())]
+)
+def test_activations_paths_agree_and_roundtrip(ellipsoid_obj, tmp_path, activation, sine_layers):
+    """Each activation (with the L4 loss term on) evaluates the same in numpy, heyoka and torch,
+    matches the model form written out, survives save/load and keeps the far-field bound."""
+    settings = replace(
+        QUICK, hidden=(8, 8, 8), activation=activation, adam_epochs=3, lbfgs_iterations=20
+    )
+    settings = replace(settings, l4_weight=1.0)
+    fitted = fit_surface_model(ellipsoid_obj, "km", settings=settings, seed=0, progress=False)
+    assert fitted.activation == activation and fitted.info["l4_weight"] == 1.0
+    points = band_points(40, seed=8) * 1.4
+    alt = fitted.altitude(points)
+    np.testing.assert_allclose(alt, _reference_altitude(fitted, points, sine_layers), rtol=1e-13)
+    cf = fitted.altitude_cfunc()
+    np.testing.assert_allclose(cf(np.ascontiguousarray(points.T))[0], alt, rtol=1e-12, atol=1e-9)
+    import torch
+
+    out = fitted.to_torch()(torch.tensor(points)).detach().numpy()
+    np.testing.assert_allclose(out, alt, rtol=1e-12, atol=1e-9)
+    path = tmp_path / f"{activation}.npz"
+    fitted.save(path)
+    loaded = SurfaceModel.load(path)
+    assert loaded.activation == activation
+    np.testing.assert_array_equal(loaded.altitude(points), alt)
+    far = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.6, 0.0, 0.8]])
+    far = far * 1.001 * loaded.fit_errors["positive_beyond_m"]
+    assert np.all(loaded.altitude(far) > 0)
+    assert np.all(
+        np.abs(loaded.altitude(far) - np.linalg.norm(far, axis=1) + loaded.mean_radius_m)
+        <= loaded.nn_bound_m * (1 + 1e-12)
+    )
+
+
 def test_far_field_positive_and_close_to_radius(model):
     rng = np.random.default_rng(6)
     d = rng.normal(size=(5000, 3))
@@ -266,13 +312,14 @@ def test_cli_fit_surface(ellipsoid_obj, tmp_path):
     cmd = [sys.executable, "-m", "spacegc_envs", "fit-surface", str(ellipsoid_obj)]
     opts = ["--unit", "km", "--out", str(out), "--quick", "--no-progress", "--epochs", "5"]
     opts += ["--lbfgs-iterations", "20", "--body", "ellipsoid", "--licence", "CC0"]
-    opts += ["--target-m", "3100", "0", "0"]
+    opts += ["--target-m", "3100", "0", "0", "--activation", "sine", "--l4-weight", "0.5"]
     result = subprocess.run(cmd + opts, env=env, capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     assert "held-out" in result.stderr
     loaded = SurfaceModel.load(out)
     assert loaded.body_name == "ellipsoid" and loaded.source_licence == "CC0"
     assert loaded.length_unit == "km" and loaded.hidden_sizes == [16, 16]
+    assert loaded.activation == "sine" and loaded.info["l4_weight"] == 0.5
     assert loaded.target_altitude_m == pytest.approx(loaded.altitude([3100.0, 0.0, 0.0]))
 
     from spacegc_envs.cli import main

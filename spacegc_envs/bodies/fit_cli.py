@@ -28,6 +28,16 @@ def _hidden(text: str) -> tuple[int, ...]:
     return sizes
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the command's options on ``parser``."""
     parser.add_argument("mesh", help="triangle mesh file (OBJ, PLY, STL, ... read by trimesh)")
@@ -41,12 +51,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--source", help="source mesh name stored in the model (default: file name)"
     )
     parser.add_argument("--hidden", type=_hidden, help="hidden layer sizes, e.g. 32,32")
-    parser.add_argument("--activation", choices=["sin-tanh", "tanh"], help="hidden activations")
+    parser.add_argument(
+        "--activation", choices=["sin-tanh", "sine", "tanh"], help="hidden activations"
+    )
     parser.add_argument(
         "--first-layer-scale", type=float, help="initial first-layer weight scale (default 8)"
     )
     parser.add_argument("--epochs", type=int, help="Adam epochs")
     parser.add_argument("--lbfgs-iterations", type=int, help="full-batch L-BFGS iterations")
+    parser.add_argument(
+        "--l4-weight",
+        type=float,
+        help="weight of the L4 loss term (L-BFGS phase) that pulls the largest errors down "
+        "(default 0: off)",
+    )
+    parser.add_argument(
+        "--l4-scale", type=float, help="error (fraction of R) where L4 equals L2 (default 0.005)"
+    )
+    parser.add_argument(
+        "--lbfgs-loss-scale",
+        type=float,
+        help="factor on the L-BFGS objective, against its absolute stopping tolerances (default 1)",
+    )
+    parser.add_argument(
+        "--adam-threads",
+        type=_positive_int,
+        help="torch threads for the Adam phase (default: as for L-BFGS, all CPUs for big fits)",
+    )
     parser.add_argument("--n-surface", type=int, help="training samples in the surface band")
     parser.add_argument("--n-shell", type=int, help="training samples inside/far from the body")
     parser.add_argument("--n-test", type=int, help="held-out samples for the error figures")
@@ -87,6 +118,10 @@ def run(args: argparse.Namespace) -> int:
         "first_layer_scale": args.first_layer_scale,
         "adam_epochs": args.epochs,
         "lbfgs_iterations": args.lbfgs_iterations,
+        "l4_weight": args.l4_weight,
+        "l4_scale": args.l4_scale,
+        "lbfgs_loss_scale": args.lbfgs_loss_scale,
+        "adam_threads": args.adam_threads,
         "n_surface": args.n_surface,
         "n_shell": args.n_shell,
         "n_test": args.n_test,

@@ -8,9 +8,12 @@ Training data (mesh frame, metres):
   (``r_max``: the farthest vertex): the interior and the far field, weighted ``far_weight`` where
   ``|sdf| > band`` so that the net spends its capacity near the surface but keeps the right sign.
 
-The net (first hidden layer sine, then tanh, by default) fits the residual ``(sdf - |x| + R) / R`` of ``u = x / R`` (see surface_model.py): Adam on
-minibatches (float32, cosine learning rate), then full-batch L-BFGS in float64. Errors are measured
-on independent held-out samples of the same band and at the mesh vertices (not used in training).
+The net (first hidden layer sine, then tanh, by default; or all sine, SIREN) fits the residual
+``(sdf - |x| + R) / R`` of ``u = x / R`` (see surface_model.py): Adam on minibatches (float32,
+cosine learning rate), then full-batch L-BFGS in float64; the loss is the weighted squared error,
+in the L-BFGS phase optionally plus an L4 term that pulls the largest errors down. Errors are
+measured on independent held-out samples of the same band and at the mesh vertices (not used in
+training).
 
 Deterministic for a seed on a given machine and thread count (numpy Generator, torch.manual_seed).
 """
@@ -27,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from spacegc_envs.bodies.mesh_sdf import SignedDistance, load_mesh_m, mean_radius_m
-from spacegc_envs.bodies.surface_model import SurfaceModel, _rotation_z
+from spacegc_envs.bodies.surface_model import SurfaceModel, _is_sine_layer, _rotation_z
 
 
 @dataclass(frozen=True)
@@ -47,6 +50,20 @@ class FitSettings:
     batch_size: int = 1024
     learning_rate: float = 3e-3
     lbfgs_iterations: int = 400
+    # L-BFGS phase only: extra loss term l4_weight * mean(w r^4) / l4_scale^2 (r: residual in
+    # units of R), equal to the squared-error term at |r| = l4_scale and growing as r^2 beyond
+    # it, so it pulls the largest errors down (0: plain weighted MSE, the shipped Psyche model).
+    # Not used in the Adam phase: there it made 67P's fit much worse (measured, meshes/README.md).
+    l4_weight: float = 0.0
+    l4_scale: float = 0.005
+    # Factor on the L-BFGS objective. torch's L-BFGS stops on absolute tolerances (loss change
+    # 1e-9, gradient 1e-7), which end it almost at once when the loss is already small (~1e-5,
+    # errors ~0.3 % R, after a long Adam phase); a factor ~ R^2 / m^2 keeps it going. 1: Psyche.
+    lbfgs_loss_scale: float = 1.0
+    # torch threads for the Adam phase (None: as many as for the full-batch phase, i.e. all CPUs
+    # for >= 50 000 samples, the shipped Psyche model). Minibatches of ~1000 gain nothing from
+    # threads: on the shared 2-core VM, 2 threads cost 1.8x the CPU time of 1 (67P, measured).
+    adam_threads: int | None = None
 
     @classmethod
     def quick(cls) -> FitSettings:
@@ -133,15 +150,15 @@ def _train(
     seed: int,
     progress: bool,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Fit the tanh MLP NN(u) ~ target (weighted MSE); returns numpy weights and biases."""
+    """Fit NN(u) ~ target (weighted MSE, optional L4 term); returns numpy weights and biases."""
     import torch
 
     torch.manual_seed(seed)
     # Threads only pay off for large batches; for small fits they mostly contend (and spin-wait
     # badly when the machine is shared).
-    torch.set_num_threads(_available_cpus() if len(u) >= 50_000 else 1)
+    full_batch_threads = _available_cpus() if len(u) >= 50_000 else 1
+    torch.set_num_threads(settings.adam_threads or full_batch_threads)
     sizes = [3, *settings.hidden, 1]
-    sine_first = settings.activation == "sin-tanh"
 
     class _Sine(torch.nn.Module):
         def forward(self, h):
@@ -151,11 +168,18 @@ def _train(
     for i in range(len(sizes) - 1):
         layers.append(torch.nn.Linear(sizes[i], sizes[i + 1]))
         if i < len(sizes) - 2:
-            layers.append(_Sine() if (sine_first and i == 0) else torch.nn.Tanh())
+            layers.append(_Sine() if _is_sine_layer(settings.activation, i) else torch.nn.Tanh())
     net = torch.nn.Sequential(*layers)
+    linears = [m for m in net if isinstance(m, torch.nn.Linear)]
     with torch.no_grad():
         # Higher first-layer frequencies let the net resolve features much smaller than R.
         net[0].weight.mul_(settings.first_layer_scale)
+        # SIREN initialisation of the later sine layers (Sitzmann et al. 2020; their omega_0 is
+        # folded into the weights): U(-sqrt(6/n), sqrt(6/n)) keeps the pre-activations ~ N(0, 1).
+        for i, layer in enumerate(linears[1:-1], start=1):
+            if _is_sine_layer(settings.activation, i):
+                bound = math.sqrt(6.0 / layer.weight.shape[1])
+                layer.weight.uniform_(-bound, bound)
         # Start near NN = 0, i.e. near the sphere |x| = R.
         net[-1].weight.mul_(0.1)
         net[-1].bias.zero_()
@@ -163,6 +187,14 @@ def _train(
     u32 = torch.tensor(u, dtype=torch.float32)
     t32 = torch.tensor(target, dtype=torch.float32)
     w32 = torch.tensor(weight, dtype=torch.float32)
+
+    def objective(out, t, w, l4_weight=0.0):
+        residual = out[:, 0] - t
+        loss = (w * residual**2).mean()
+        if l4_weight:
+            loss = loss + l4_weight * (w * residual**4).mean() / settings.l4_scale**2
+        return loss
+
     n = len(u)
     generator = torch.Generator().manual_seed(seed)
     steps_per_epoch = max(1, n // settings.batch_size)
@@ -177,13 +209,14 @@ def _train(
         perm = torch.randperm(n, generator=generator)
         for k in range(steps_per_epoch):
             idx = perm[k * settings.batch_size : (k + 1) * settings.batch_size]
-            loss = (w32[idx] * (net(u32[idx])[:, 0] - t32[idx]) ** 2).mean()
+            loss = objective(net(u32[idx]), t32[idx], w32[idx])
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
             schedule.step()
 
     # Full-batch L-BFGS in float64: polishes the fit well below what Adam reaches in this budget.
+    torch.set_num_threads(full_batch_threads)
     net = net.double()
     u64 = torch.tensor(u, dtype=torch.float64)
     t64 = torch.tensor(target, dtype=torch.float64)
@@ -194,7 +227,9 @@ def _train(
 
     def closure():
         lbfgs.zero_grad()
-        loss = (w64 * (net(u64)[:, 0] - t64) ** 2).mean()
+        loss = objective(net(u64), t64, w64, settings.l4_weight)
+        if settings.lbfgs_loss_scale != 1.0:
+            loss = settings.lbfgs_loss_scale * loss
         loss.backward()
         return loss
 
@@ -316,9 +351,16 @@ def fit_surface_model(
 
     info: dict = {
         "hidden": list(settings.hidden),
+        "activation": settings.activation,
         "first_layer_scale": settings.first_layer_scale,
         "adam_epochs": settings.adam_epochs,
         "lbfgs_iterations": settings.lbfgs_iterations,
+        "l4_weight": settings.l4_weight,
+        "l4_scale": settings.l4_scale,
+        "lbfgs_loss_scale": settings.lbfgs_loss_scale,
+        "learning_rate": settings.learning_rate,
+        "batch_size": settings.batch_size,
+        "adam_threads": settings.adam_threads,
         "n_surface": settings.n_surface,
         "n_shell": settings.n_shell,
         "n_test": settings.n_test,

@@ -9,7 +9,8 @@ about +z (counter-clockwise) that carries the source mesh into the scenario fram
 multilayer perceptron with a linear output, fitted to the residual ``(sdf(x) - |x| + R) / R`` of
 the mesh's signed distance (outside positive). Hidden activations (``activation``): ``"sin-tanh"``
 (first hidden layer sine, SIREN-like, the others tanh; the shipped models: the sine layer resolves
-the bilobed 67P several times better at equal size) or ``"tanh"`` (all tanh).
+the bilobed 67P several times better at equal size), ``"sine"`` (all hidden layers sine, SIREN) or
+``"tanh"`` (all tanh).
 
 Why this form: the landing environments evaluate the altitude along the whole trajectory as a
 heyoka event, starting tens of km away, so a spurious zero far from the body would end an episode
@@ -48,7 +49,7 @@ FORMAT_VERSION = 1
 # Shipped models: name accepted by load_shipped_model -> file name in meshes/.
 SHIPPED_MODELS: dict[str, str] = {"psyche": "psyche.npz", "67p": "67p.npz"}
 
-ACTIVATIONS = ("tanh", "sin-tanh")
+ACTIVATIONS = ("tanh", "sin-tanh", "sine")
 
 _REQUIRED_METADATA: dict[str, type | tuple[type, ...]] = {
     "body_name": str,
@@ -165,7 +166,7 @@ class SurfaceModel:
         )
 
     def _is_sine(self, layer: int) -> bool:
-        return self.activation == "sin-tanh" and layer == 0
+        return _is_sine_layer(self.activation, layer)
 
     @property
     def hidden_sizes(self) -> list[int]:
@@ -247,7 +248,7 @@ class SurfaceModel:
         weights = [torch.tensor(w) for w in self._w_eff]
         biases = [torch.tensor(b) for b in self._b_eff]
         radius = self.mean_radius_m
-        sine_first = self.activation == "sin-tanh"
+        activation = self.activation
 
         class _SurfaceAltitude(torch.nn.Module):
             def __init__(self) -> None:
@@ -264,7 +265,8 @@ class SurfaceModel:
             def forward(self, points_m: torch.Tensor) -> torch.Tensor:
                 h = points_m
                 for i, layer in enumerate(self.layers[:-1]):
-                    h = torch.sin(layer(h)) if (sine_first and i == 0) else torch.tanh(layer(h))
+                    pre = layer(h)
+                    h = torch.sin(pre) if _is_sine_layer(activation, i) else torch.tanh(pre)
                 out = self.layers[-1](h)[..., 0]
                 return torch.linalg.vector_norm(points_m, dim=-1) - self.radius_m + out
 
@@ -386,6 +388,11 @@ class SurfaceModel:
             )
         except (TypeError, ValueError) as exc:
             raise bad(str(exc)) from exc
+
+
+def _is_sine_layer(activation: str, layer: int) -> bool:
+    """Whether hidden layer ``layer`` (0 = first) is sine under ``activation`` (else tanh)."""
+    return activation == "sine" or (activation == "sin-tanh" and layer == 0)
 
 
 def _check_layers(weights: Sequence[np.ndarray], biases: Sequence[np.ndarray]) -> None:
