@@ -43,12 +43,17 @@ def construction_seconds(env_id: str, cache_dir: str, compact: bool) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def time_steps(env_id: str, n_steps: int, compact: bool) -> float:
+def time_steps(env_id: str, n_steps: int, compact: bool, tolerance: float | None = None) -> float:
     import gymnasium as gym
 
     import spacegc_envs  # noqa: F401
 
-    env = gym.make(env_id, control_mode="integrated", integrator_compact_mode=compact)
+    env = gym.make(
+        env_id,
+        control_mode="integrated",
+        integrator_compact_mode=compact,
+        integrator_tolerance=tolerance,
+    )
     rng = np.random.default_rng(0)
     env.reset(seed=0)
     noise = rng.normal(0.0, 0.1, size=(n_steps, *env.action_space.shape))
@@ -111,6 +116,9 @@ def main() -> None:
     parser.add_argument("--scipy-steps", type=int, default=20)
     parser.add_argument("--non-compact", action="store_true", help="also time compact_mode=False")
     parser.add_argument("--envs", nargs="*", default=None)
+    parser.add_argument(
+        "--tolerance", type=float, default=None, help="also time this integrator tolerance"
+    )
     args = parser.parse_args()
     import spacegc_envs
 
@@ -131,9 +139,12 @@ def main() -> None:
                 cold = construction_seconds(env_id, cache, compact)
                 cached = construction_seconds(env_id, cache, compact)
             ours = time_steps(env_id, args.steps, compact)
+            extra = ""
+            if args.tolerance:
+                extra = f" {time_steps(env_id, args.steps, compact, args.tolerance):.1f} |"
             print(
                 f"| {env_id} | {compact} | {cold:.2f} | {cached:.2f} | {ours:.1f} | "
-                f"{scipy_us:.0f} | {scipy_us / ours:.0f} |"
+                f"{scipy_us:.0f} | {scipy_us / ours:.0f} |" + extra
             )
 
 
