@@ -128,10 +128,12 @@ def main() -> None:
         f"command: python benchmarks/integrated_speed.py {' '.join(sys.argv[1:])}\n"
     )
     modes = [True, False] if args.non_compact else [True]
+    tolerance_column = f" us/step at tol {args.tolerance:g} |" if args.tolerance else ""
     print(
         "| environment | compact | cold build [s] | cached build [s] | us/step | scipy us/step | ratio |"
+        + tolerance_column
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|" + ("---|" if args.tolerance else ""))
     for env_id in env_ids:
         scipy_us = time_scipy_steps(env_id, args.scipy_steps)
         for compact in modes:
