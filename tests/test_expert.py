@@ -120,6 +120,43 @@ def test_stored_cross_check_agrees_within_half_a_percent():
                 assert cross[stem][key]["relative_difference"] < 0.005, (stem, key)
 
 
+def test_stored_gtoc11_naive_direct_solution_finds_the_indirect_optimum():
+    """The direct method from a guess without knowledge of the optimum (a coast and a braking
+    spiral; the long solve is ``solve.py``'s, its record is checked here)."""
+    gtoc11 = json.loads((SOLUTIONS_DIR / "cross_check.json").read_text())["gtoc11"]
+    naive, warm = gtoc11["naive"], gtoc11["warm"]
+    assert naive["feasible"] and naive["max_defect"] < 1e-7
+    assert naive["relative_difference"] < 0.005
+    # Piecewise-constant directions cannot beat the continuous optimum.
+    assert naive["objective_direct"] >= gtoc11["objective_indirect"] - 1e-9
+    # The guess is no optimum: the spiral is longer; the relaxed stage is already close.
+    stages = naive["stages"]
+    assert stages["guess_tf"] > 1.05 * gtoc11["objective_indirect"]
+    assert stages["relaxed_throttle_feasible"]
+    assert (
+        abs(naive["objective_direct"] - warm["objective_direct"]) < 1e-3 * warm["objective_direct"]
+    )
+    assert "braking spiral" in gtoc11["method"]
+
+
+def test_coast_spiral_guess_is_consistent_and_knows_nothing_of_the_optimum():
+    from spacegc_envs.expert.direct import fill_coast_directions, guess_coast_spiral
+
+    problem = Problem.of("gtoc11")
+    nodes, controls, tf = guess_coast_spiral(problem, 20, coasts=np.arange(0.0, 20.0, 1.0))
+    assert nodes.shape == (21, 6) and controls.shape == (20, 4)
+    np.testing.assert_array_equal(nodes[0], problem.x0)
+    np.testing.assert_allclose(np.linalg.norm(controls[:, 1:], axis=1), 1.0, rtol=1e-12)
+    assert np.all((controls[:, 0] >= 0) & (controls[:, 0] <= 1))
+    assert controls[0, 0] < 0.5 < controls[-1, 0]  # a coast, then thrust
+    assert 25.0 < tf < 40.0
+    filled = fill_coast_directions(controls)
+    assert np.all(filled[controls[:, 0] >= 0.5] == controls[controls[:, 0] >= 0.5])
+    np.testing.assert_allclose(filled[0, 1:], controls[np.argmax(controls[:, 0] >= 0.5), 1:])
+    with pytest.raises(ValueError, match="time-optimal"):
+        guess_coast_spiral(Problem.of("psyche"), 10)
+
+
 @pytest.mark.parametrize("stem", ["psyche", "67p"])
 def test_landing_nominals_stay_above_the_surface(stem):
     check = load_solution(stem).surface_check

@@ -51,11 +51,16 @@ from spacegc_envs.scenarios import SurfaceEvent
 FORMAT = "spacegc-envs/bgoe"
 VERSION = 1
 SAMPLES = 100
-# Measured on this 2-core machine (benchmarks/bgoe_speed.py): 8 lanes beat heyoka's recommended
-# SIMD size (4) by ~30 % (Python overhead per call is halved); tol 1e-12 instead of machine
-# epsilon gains 10-50 % and keeps H constant to ~1e-11 (the samples are stored in float32).
+# Measured on this 2-core machine (benchmarks/bgoe_speed.py, CPU time, 15 Dec): 8 lanes beat
+# heyoka's recommended SIMD size (4) and 16 or 32 lanes. Most steps of the mass cases are spent
+# resolving the eps = 1e-7 switches (~50 each, logarithmic in eps); tol 1e-9 instead of 1e-12
+# takes 25 % fewer steps (Earth-Mars 170 instead of 228) at a lower Taylor order, and fast math
+# gains ~20 % more: together 1.6-2.3x on the mass cases. Accuracy kept (vs tol 1e-12): states
+# within 7e-9 (non-dimensional; 67P 5e-7 = 0.5 mm), at or below the float32 samples' resolution;
+# H constant along every trajectory to < 4e-10 (Earth-Mars 3.4e-10, the others < 6e-11).
 DEFAULT_BATCH = 8
-DEFAULT_TOLERANCE = 1e-12
+DEFAULT_TOLERANCE = 1e-9
+DEFAULT_FAST_MATH = True
 
 # The initial-condition errors of the environments (paper, Table "Stochastic Errors"), SI:
 # uniform +-dr, +-dv per component about the nominal start.
@@ -129,6 +134,7 @@ class Generator:
         batch_size: int | None = None,
         tolerance: float | None = DEFAULT_TOLERANCE,
         samples: int = SAMPLES,
+        fast_math: bool = DEFAULT_FAST_MATH,
     ) -> None:
         self.solution = load_solution(solution) if isinstance(solution, str) else solution
         self.problem = self.solution.problem
@@ -139,7 +145,9 @@ class Generator:
         self.batch_size = batch_size or DEFAULT_BATCH
         if self.batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size!r}")
-        self.ta = self.problem.batch_integrator(self.batch_size, tolerance=tolerance)
+        self.ta = self.problem.batch_integrator(
+            self.batch_size, tolerance=tolerance, fast_math=fast_math
+        )
         self.box = ic_box(self.problem)
         # Landings: drop trajectories that dip below the surface before the end (the problem
         # has no altitude constraint, see expert/surface.py). None: no model installed.
@@ -184,29 +192,29 @@ class Generator:
         grid_1d = tf - duration + np.linspace(0.0, duration, self.samples)
         grid_1d[-1] = tf
         grid = np.repeat(grid_1d[::-1, None], B, axis=1)  # backwards, lanes in columns
-        out = np.full((count, self.samples, 2 * n), np.nan)
+        out = np.empty((count, self.samples, 2 * n))
         ok = np.zeros(count, dtype=bool)
-        final_state = self.solution.final_state
-        for start in range(0, count, B):
+        # All initial states at once (padding lanes repeat the first real one of their batch).
+        padded = -(-count // B) * B
+        lam = np.empty((padded, n))
+        lam[:count] = final_costates
+        lam[count:] = final_costates[(count - 1) // B * B]
+        initial = np.empty((padded // B, 2 * n, B))
+        initial[:, :n, :] = self.solution.final_state[None, :, None]
+        initial[:, n:, :] = lam.reshape(padded // B, B, n).transpose(0, 2, 1)
+        timeout = hy.taylor_outcome.time_limit
+        times = np.full(B, tf)
+        epsilon = None if self.problem.time_optimal else self.solution.epsilon
+        for k, start in enumerate(range(0, count, B)):
             lanes = min(B, count - start)
-            state = np.empty((2 * n, B))
-            state[:n] = final_state[:, None]
-            lam = np.empty((B, n))
-            lam[:lanes] = final_costates[start : start + lanes]
-            lam[lanes:] = final_costates[start]  # padding lanes repeat a real one
-            state[n:] = lam.T
-            self.ta.set_time(np.full(B, tf))
-            self.ta.state[:] = state
-            if not self.problem.time_optimal:
-                self.ta.pars[0, :] = self.solution.epsilon
+            self.ta.set_time(times)
+            self.ta.state[:] = initial[k]
+            if epsilon is not None:
+                self.ta.pars[0, :] = epsilon
             values = self.ta.propagate_grid(grid)[-1]  # (samples, 2n, B), backwards
-            good = np.array(
-                [res[0] == hy.taylor_outcome.time_limit for res in self.ta.propagate_res[:lanes]]
-            )
-            z = np.moveaxis(values[::-1, :, :lanes], 2, 0)
-            good &= np.all(np.isfinite(z), axis=(1, 2))
-            out[start : start + lanes] = z
-            ok[start : start + lanes] = good
+            ok[start : start + lanes] = [res[0] == timeout for res in self.ta.propagate_res[:lanes]]
+            out[start : start + lanes] = np.moveaxis(values[::-1, :, :lanes], 2, 0)
+        ok &= np.all(np.isfinite(out), axis=(1, 2))
         return out, ok
 
     def in_box(self, z: np.ndarray) -> np.ndarray:

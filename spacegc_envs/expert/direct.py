@@ -9,7 +9,12 @@ given by two angles, d = (cos phi cos theta, cos phi sin theta, sin phi)::
 The angles make the direction a unit vector by construction, so the only constraints besides
 simple bounds are the continuity defects and the rendezvous (a |d| = 1 equality or a convexified
 |tau| <= sigma cone, both tried first, left SLSQP zigzagging on coast arcs, where their gradient
-vanishes). The directions here stay away from the poles phi = +-pi/2, where theta degenerates.
+vanishes). For the time-optimal case phi is not bounded: at a bound phi = +-pi/2 (a pole) theta
+has no effect and the derivative along phi points into the bound, a trap SLSQP cannot leave
+(measured on GTOC11 from a naive start: four segments stuck at the poles, 56-127 degrees off,
+tf +0.33 %); unbounded, it passes over the pole. The mass cases keep |phi| <= pi/2 (their stored
+cross-checks were made so; unbounded, the naive Earth-Mars and Psyche starts reach the warm
+starts' values, but the naive 67P one stops at the iteration limit, 1500, defects 6.5e-8).
 Decision variables: the node states X_1..X_M (X_0 is the initial state; a node every K = N / M
 segments), the controls and, for GTOC11, tf. Constraints: the defects F(X_j, u) - X_{j+1} = 0
 (F: heyoka propagations over the K segments of the arc, Jacobians from the variational equations
@@ -65,8 +70,13 @@ class DirectTranscription:
         nodes: int = 4,
         tolerance: float = 1e-13,
         fixed_time: bool | None = None,
+        throttle: bool = False,
+        phi_bound: float | None = -1.0,
     ) -> None:
-        """``fixed_time=True`` on the time-optimal case gives it a free throttle and a fixed tf
+        """``phi_bound``: |phi| <= phi_bound (None: unbounded). Default: unbounded for the
+        time-optimal case, pi/2 for the mass cases (see the module docstring).
+
+        ``fixed_time=True`` on the time-optimal case gives it a free throttle and a fixed tf
         (a minimum-energy stage for naive starts); by default tf is free there."""
         if not (isinstance(segments, int) and segments >= 2):
             raise ValueError(f"segments must be an int >= 2, got {segments!r}")
@@ -80,9 +90,14 @@ class DirectTranscription:
         self.N = segments
         self.n = problem.n
         self.free_tf = problem.time_optimal and not fixed_time
-        self.has_throttle = self.n == 7 or not self.free_tf
-        throttle, direction = zoh_control()
-        system = equations_of_motion(problem.constants, throttle, direction)
+        if phi_bound is not None and phi_bound < 0:
+            phi_bound = None if problem.time_optimal else 0.5 * np.pi
+        self.phi_bound = phi_bound
+        # throttle=True on the free-time case relaxes the constant acceleration to a throttle in
+        # [0, 1] (the optimum has it at 1 throughout): a naive guess can then start feasible.
+        self.has_throttle = self.n == 7 or not self.free_tf or throttle
+        zoh_throttle, direction = zoh_control()
+        system = equations_of_motion(problem.constants, zoh_throttle, direction)
         vsys = hy.var_ode_sys(system, hy.var_args.vars | hy.var_args.params, order=1)
         init = np.zeros(self.n)
         init[0], init[4] = 1.0, 1.0
@@ -264,7 +279,8 @@ class DirectTranscription:
         for _ in range(N):
             if self.has_throttle:
                 bounds.append((0.0, 1.0))
-            bounds += [(None, None), (-0.5 * np.pi, 0.5 * np.pi)]
+            phi = (None, None) if self.phi_bound is None else (-self.phi_bound, self.phi_bound)
+            bounds += [(None, None), phi]
         if self.free_tf:
             bounds.append((0.5 * tf, 2.0 * tf))
         constraints = [
@@ -343,3 +359,127 @@ def guess_naive(problem: Problem, segments: int, tf: float, seed: int | None = N
     direction = direction / max(np.linalg.norm(direction), 1e-12)
     controls = np.tile(np.concatenate([[0.5], 0.5 * direction]), (segments, 1))
     return nodes, controls, tf
+
+
+def _semi_major_axis(problem: Problem, states: np.ndarray) -> np.ndarray:
+    """Osculating (inertial) semi-major axis of rotating-frame states (..., >= 6), mu = 1."""
+    r = states[..., :3]
+    w = np.array([0.0, 0.0, problem.constants.omega])
+    v = states[..., 3:6] + np.cross(w, r)
+    energy = 0.5 * np.sum(v * v, axis=-1) - 1.0 / np.linalg.norm(r, axis=-1)
+    return -0.5 / energy
+
+
+def guess_coast_spiral(
+    problem: Problem,
+    segments: int,
+    coasts: np.ndarray | None = None,
+    inclination_gain: float = 3.0,
+    fine: int = 20,
+):
+    """A physically reasonable guess for the time-optimal case, knowing nothing of the optimum.
+
+    A coast of duration t_c, then full thrust against the inertial velocity (plus a damping
+    term -k v_z against the out-of-plane motion, which removes the inclination) until the
+    osculating semi-major axis reaches the target's: a braking spiral. t_c (the phasing) is
+    chosen from ``coasts`` (default 0, 0.25, ..., 20 TU, more than a synodic period) as the one
+    whose end lies closest to the target state; tf is where the spiral ends. Returns nodes
+    (segments + 1, n), controls (segments, 4) = (fraction of the segment thrusting, mean
+    direction) and tf, sampled from the continuous (feedback-law) trajectory, so the nodes are
+    nearly consistent with the piecewise-constant transcription.
+    """
+    if not problem.time_optimal:
+        raise ValueError("guess_coast_spiral is for the time-optimal (constant acceleration) case")
+    from spacegc_envs.dynamics import state_variables
+
+    constants = problem.constants
+    w = constants.omega
+    x, y, z, vx, vy, vz = state_variables(6)[:6]
+    # Inertial velocity in rotating coordinates (v + W x r); braking plus out-of-plane damping.
+    dx, dy, dz = -(vx - w * y), -(vy + w * x), -vz - inclination_gain * vz
+    norm = hy.sqrt(dx * dx + dy * dy + dz * dz)
+    law = (dx / norm, dy / norm, dz / norm)
+    ta = hy.taylor_adaptive(
+        equations_of_motion(constants, hy.par[0], law), problem.x0, pars=[0.0], tol=1e-12
+    )
+    law_f = hy.cfunc(list(law), vars=[x, y, z, vx, vy, vz])
+    target = problem.target_state(0.0)  # the time-optimal target is fixed in its frame
+    a_target = float(_semi_major_axis(problem, target))
+    dt = 0.02
+
+    def spiral(coast: float):
+        ta.time, ta.state[:], ta.pars[0] = 0.0, problem.x0, 0.0
+        ta.propagate_until(coast)
+        ta.pars[0] = 1.0
+        t = coast
+        while _semi_major_axis(problem, ta.state) > a_target and t < coast + 1e3:
+            t += dt
+            ta.propagate_until(t)
+        return t, ta.state.copy()
+
+    coasts = np.arange(0.0, 20.0 + 1e-9, 0.25) if coasts is None else np.asarray(coasts)
+    errors = []
+    for coast in coasts:
+        t_end, end = spiral(float(coast))
+        errors.append((float(np.linalg.norm(end - target)), float(coast), t_end))
+    _, coast, tf = min(errors)
+    times = np.linspace(0.0, tf, segments * fine + 1)
+    ta.time, ta.state[:], ta.pars[0] = 0.0, problem.x0, 0.0
+    states = np.empty((times.size, 6))
+    states[0] = problem.x0
+    thrusting = np.zeros(times.size - 1)
+    for i in range(1, times.size):
+        # A sub-interval thrusts if it starts after the coast.
+        thrusting[i - 1] = 1.0 if times[i - 1] >= coast - 1e-12 else 0.0
+        ta.pars[0] = thrusting[i - 1]
+        ta.propagate_until(times[i])
+        states[i] = ta.state
+    d = law_f(np.ascontiguousarray(states[:-1].T)).T
+    thrust = (thrusting[:, None] * d).reshape(segments, fine, 3).mean(axis=1)
+    sigma = np.linalg.norm(thrust, axis=1)
+    direction = d.reshape(segments, fine, 3).mean(axis=1)
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    controls = np.column_stack([np.clip(sigma, 0.0, 1.0), direction])
+    return states[::fine].copy(), controls, tf
+
+
+def fill_coast_directions(controls: np.ndarray, threshold: float = 0.5) -> np.ndarray:
+    """Directions of the (near-)coasting segments, sigma < threshold, replaced by the mean of the
+    nearest thrusting neighbours' (where sigma ~ 0 the optimiser never saw them: arbitrary)."""
+    out = controls.copy()
+    thrusting = np.flatnonzero(controls[:, 0] >= threshold)
+    if thrusting.size == 0:
+        return out
+    for i in np.flatnonzero(controls[:, 0] < threshold):
+        before, after = thrusting[thrusting < i], thrusting[thrusting > i]
+        v = np.zeros(3)
+        if before.size:
+            v += controls[before[-1], 1:]
+        if after.size:
+            v += controls[after[0], 1:]
+        out[i, 1:] = v / max(np.linalg.norm(v), 1e-300)
+    return out
+
+
+def solve_time_optimal_naive(
+    problem: Problem, segments: int, nodes: int, maxiter: int = 600, verbose: bool = False
+):
+    """The time-optimal case from :func:`guess_coast_spiral` (no knowledge of the optimum).
+
+    Stage 1: minimum tf with a relaxed throttle sigma in [0, 1] (the guess coasts, so it needs
+    one; the guess is then nearly feasible). Stage 2: the problem itself (sigma = 1, constant
+    acceleration), from stage 1 with the directions of its coasting segments filled from their
+    neighbours. Returns (stage-2 result, stage-1 result, guess tf).
+    """
+    guess = guess_coast_spiral(problem, segments)
+    relaxed = DirectTranscription(problem, segments, nodes=nodes, throttle=True)
+    stage1 = relaxed.solve(*guess, maxiter=maxiter)
+    if verbose:
+        print(f"  stage 1 (relaxed throttle): tf {stage1.tf:.6f}, {stage1.iterations} it")
+    controls = fill_coast_directions(stage1.controls)
+    controls[:, 0] = 1.0
+    exact = DirectTranscription(problem, segments, nodes=nodes)
+    stage2 = exact.solve(stage1.nodes, controls, stage1.tf, maxiter=maxiter)
+    if verbose:
+        print(f"  stage 2 (constant acceleration): tf {stage2.tf:.6f}, {stage2.iterations} it")
+    return stage2, stage1, guess[2]

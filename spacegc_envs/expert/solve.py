@@ -33,6 +33,9 @@ SETTINGS = {
 EPSILON_FINAL = 1e-7
 DIRECT_SEGMENTS = {"gtoc11": 60, "earth_mars": 40, "psyche": 40, "67p": 60}
 DIRECT_NODES = {"gtoc11": 6, "earth_mars": 4, "psyche": 8, "67p": 6}
+# The naive GTOC11 start needs shorter arcs (a node every 3 segments): with 6 nodes the arcs
+# span ~5 TU and the defects are too nonlinear for SLSQP from a guess that far from the optimum.
+NAIVE_NODES = {"gtoc11": 20}
 
 
 def solve_indirect(name: str, verbose: bool = True) -> list[Solution]:
@@ -107,12 +110,14 @@ def continue_in_time(solution: Solution, tf_s: float, steps: int = 10) -> Soluti
 
 
 def direct_check(solution: Solution, segments: int | None = None) -> dict:
-    """Re-optimise by direct multiple shooting, from a naive guess (a coast, no knowledge of the
-    optimum) and warm-started from the indirect solution's nodes."""
+    """Re-optimise by direct multiple shooting, from a naive guess (coasts, or for the time-optimal
+    case a coast and a braking spiral: no knowledge of the optimum) and warm-started from the
+    indirect solution's nodes."""
     from spacegc_envs.expert.direct import (
         DirectTranscription,
         guess_from_indirect,
         guess_naive,
+        solve_time_optimal_naive,
     )
 
     problem = solution.problem
@@ -124,26 +129,49 @@ def direct_check(solution: Solution, segments: int | None = None) -> dict:
         indirect = solution.time_of_flight
     else:
         indirect = solution.final_mass_fraction
+    naive_method = (
+        "'naive': from a coast and a braking spiral with the coast length (phasing) chosen "
+        "by the end's distance to the target (direct.guess_coast_spiral), minimum time with a "
+        "relaxed throttle, then with constant acceleration (nodes: see 'stages')"
+        if problem.time_optimal
+        else "'naive': from coast arcs, minimum energy then minimum propellant"
+    )
     report = {
         "method": f"direct multiple shooting, {segments} piecewise-constant segments, "
         f"{transcription.M} nodes, SLSQP (scipy); 'warm': started from the indirect solution, "
-        "'naive': from coast arcs, minimum energy then minimum propellant",
+        + naive_method,
         "segments": segments,
         "objective_indirect": indirect,
     }
-    guesses = {"warm": guess_from_indirect(problem, solution, segments)}
+    guesses = {"warm": guess_from_indirect(problem, solution, segments), "naive": None}
     if not problem.time_optimal:
         guesses["naive"] = guess_naive(problem, segments, solution.time_of_flight)
     for key, guess in guesses.items():
         start = time.perf_counter()
-        if key == "naive":
-            # Minimum energy first (smooth in the throttle) from the naive guess; straight to
-            # the propellant from a naive guess ends on poorer local optima (measured: Earth-Mars
-            # 0.606-0.616, the paper's 0.6039 is probably one of them).
-            stage = transcription.solve(*guess, energy=True, maxiter=600)
-            thrust = stage.controls[:, 1:] * stage.controls[:, :1]
-            guess = (stage.nodes, np.column_stack([stage.controls[:, 0], thrust]), stage.tf)
-        result = transcription.solve(*guess, maxiter=600)
+        stages = None
+        if key == "naive" and problem.time_optimal:
+            # Nothing of the indirect solution is used: the guess is a coast plus a braking
+            # spiral; the relaxed-throttle stage makes it feasible, the second is the problem.
+            naive_nodes = NAIVE_NODES.get(problem.scenario.name, transcription.M)
+            result, stage1, guess_tf = solve_time_optimal_naive(
+                problem, segments, naive_nodes, maxiter=1000
+            )
+            stages = {
+                "nodes": naive_nodes,
+                "guess_tf": guess_tf,
+                "relaxed_throttle_tf": stage1.tf,
+                "relaxed_throttle_iterations": stage1.iterations,
+                "relaxed_throttle_feasible": stage1.success,
+            }
+        else:
+            if key == "naive":
+                # Minimum energy first (smooth in the throttle) from the naive guess; straight
+                # to the propellant from a naive guess ends on poorer local optima (measured:
+                # Earth-Mars 0.606-0.616, the paper's 0.6039 is probably one of them).
+                stage = transcription.solve(*guess, energy=True, maxiter=600)
+                thrust = stage.controls[:, 1:] * stage.controls[:, :1]
+                guess = (stage.nodes, np.column_stack([stage.controls[:, 0], thrust]), stage.tf)
+            result = transcription.solve(*guess, maxiter=600)
         report[key] = {
             "objective_direct": result.objective,
             "relative_difference": abs(result.objective - indirect) / abs(indirect),
@@ -153,6 +181,8 @@ def direct_check(solution: Solution, segments: int | None = None) -> dict:
             "iterations": result.iterations,
             "seconds": time.perf_counter() - start,
         }
+        if stages is not None:
+            report[key]["stages"] = stages
         if not problem.time_optimal:
             fuel_indirect = 1.0 - indirect
             report[key]["relative_difference_in_propellant"] = (
