@@ -1,6 +1,6 @@
 """Fly each environment once with the ZEM/ZEV guidance law and print where it ended.
 
-    python examples/quickstart.py
+python examples/quickstart.py
 """
 
 import gymnasium as gym
