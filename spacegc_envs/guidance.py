@@ -29,7 +29,7 @@ import numpy as np
 
 from spacegc_envs import astro
 from spacegc_envs.scenarios import Scenario
-from spacegc_envs.targets import make_target
+from spacegc_envs.targets import make_target, scenario_target
 
 # scenario name -> (gate altitude above the target [m], fraction f of t_f spent after the gate)
 APPROACH_GATES: dict[str, tuple[float, float]] = {"psyche": (10e3, 0.3), "67p": (1000.0, 0.1)}
@@ -66,11 +66,7 @@ class ZemZevGuidance:
         )
         self._fuel_optimal = scenario.objective == "mass"
         self._time_to_go_grid = np.geomspace(self._min_time_to_go, 3 * self._t_final, 60)
-        self._final_target = make_target(
-            scenario.target_motion,
-            np.array(scenario.target_position_m) / units.length_m,
-            np.array(scenario.target_velocity_m_s) / units.velocity_m_s,
-        )
+        self._final_target = scenario_target(scenario)
         if approach_gate == "default":
             approach_gate = APPROACH_GATES.get(scenario.name)
         self._gate = None

@@ -97,3 +97,13 @@ def make_target(motion: str, position, velocity) -> FixedTarget | KeplerTarget:
     if motion == "kepler":
         return KeplerTarget(position, velocity)
     raise ValueError(f"unknown target motion {motion!r}; expected 'fixed' or 'kepler'")
+
+
+def scenario_target(scenario) -> FixedTarget | KeplerTarget:
+    """The target of a :class:`~spacegc_envs.scenarios.Scenario`, in its non-dimensional units."""
+    units = scenario.units
+    return make_target(
+        scenario.target_motion,
+        np.array(scenario.target_position_m) / units.length_m,
+        np.array(scenario.target_velocity_m_s) / units.velocity_m_s,
+    )

@@ -24,7 +24,7 @@ from spacegc_envs.envs.events import STAGE_SWITCH_PREFIX, build_terminal_events
 from spacegc_envs.gcnet import GCNet
 from spacegc_envs.rewards import fuel_optimal_terminal_reward, time_optimal_terminal_reward
 from spacegc_envs.scenarios import Scenario, get_scenario
-from spacegc_envs.targets import make_target
+from spacegc_envs.targets import scenario_target
 
 # heyoka reports a terminal event i as the outcome -1 - i; its named outcomes are all below this.
 _TIME_LIMIT = int(hy.taylor_outcome.time_limit)
@@ -86,11 +86,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         self.constants = NonDimensionalConstants.of(s)
         self._check_propellant_suffices()
         u = self.units
-        self._target = make_target(
-            s.target_motion,
-            np.array(s.target_position_m) / u.length_m,
-            np.array(s.target_velocity_m_s) / u.velocity_m_s,
-        )
+        self._target = scenario_target(s)
         self._fuel_optimal = s.objective == "mass"
         self._control = make_control_mode(
             control_mode, self.constants, self._fuel_optimal, network, network_parameters

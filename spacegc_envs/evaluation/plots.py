@@ -26,7 +26,7 @@ def plot_bundle(
     from matplotlib.figure import Figure
 
     from spacegc_envs.rendering import draw_trajectories
-    from spacegc_envs.targets import make_target
+    from spacegc_envs.targets import scenario_target
 
     runs = [r for r in result.of_kind(kind) if r.trajectory is not None]
     nominal = [r for r in result.of_kind("nominal") if r.trajectory is not None]
@@ -36,11 +36,7 @@ def plot_bundle(
         runs = runs[:max_trajectories]
     s = result.scenario
     u = s.units
-    target = make_target(
-        s.target_motion,
-        np.array(s.target_position_m) / u.length_m,
-        np.array(s.target_velocity_m_s) / u.velocity_m_s,
-    )
+    target = scenario_target(s)
     scale = u.length_m / _display_scale(s)
     figure = Figure(figsize=(11, 9.5), dpi=100)
     FigureCanvasAgg(figure)

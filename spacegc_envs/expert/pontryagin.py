@@ -38,7 +38,7 @@ import numpy as np
 
 from spacegc_envs.dynamics import STATE_NAMES, NonDimensionalConstants, equations_of_motion
 from spacegc_envs.scenarios import Scenario, get_scenario
-from spacegc_envs.targets import make_target
+from spacegc_envs.targets import scenario_target
 
 COSTATE_NAMES = tuple("l" + name for name in STATE_NAMES)
 
@@ -102,12 +102,7 @@ class Problem:
 
     @cached_property
     def target(self):
-        u = self.scenario.units
-        return make_target(
-            self.scenario.target_motion,
-            np.array(self.scenario.target_position_m) / u.length_m,
-            np.array(self.scenario.target_velocity_m_s) / u.velocity_m_s,
-        )
+        return scenario_target(self.scenario)
 
     def target_state(self, t: float) -> np.ndarray:
         """Target position and velocity (6,) at non-dimensional time t."""
