@@ -233,24 +233,24 @@ class SpacecraftGuidanceEnv(gym.Env):
         """Load G&CNET weights (a flat array in torch ``parameters()`` order, or a torch module)
         into the integrated-mode integrator, without recompiling. Callable through Gymnasium
         vector envs (``envs.call("set_network_parameters", w)``) and SB3 ``env_method``."""
-        if not isinstance(self._control, IntegratedPolicy):
-            raise RuntimeError(
-                f"set_network_parameters needs control_mode='integrated', not {self.control_mode!r}"
-            )
-        self._control.set_network_parameters(parameters)
+        self._integrated_policy("set_network_parameters").set_network_parameters(parameters)
 
     def network_parameters(self) -> np.ndarray:
         """A copy of the integrated-mode network's flat parameters."""
-        if not isinstance(self._control, IntegratedPolicy):
-            raise RuntimeError(f"control_mode {self.control_mode!r} has no network")
-        return self._control.network_parameters()
+        return self._integrated_policy("network_parameters").network_parameters()
 
     def network_action(self, observation=None) -> np.ndarray:
         """The integrated-mode network's action (its mean) at ``observation`` (default: now)."""
-        if not isinstance(self._control, IntegratedPolicy):
-            raise RuntimeError(f"control_mode {self.control_mode!r} has no network")
+        policy = self._integrated_policy("network_action")
         state = self._state[: self._dimension] if observation is None else observation
-        return self._control.mean_action(np.asarray(state, dtype=np.float64))
+        return policy.mean_action(np.asarray(state, dtype=np.float64))
+
+    def _integrated_policy(self, method: str) -> IntegratedPolicy:
+        if not isinstance(self._control, IntegratedPolicy):
+            raise RuntimeError(
+                f"{method} needs control_mode='integrated' (a network), not {self.control_mode!r}"
+            )
+        return self._control
 
     # ----------------------------------------------------------------------------------------
     def _validated_action(self, action) -> np.ndarray:
