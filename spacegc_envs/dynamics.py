@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass
 
 import heyoka as hy
+import numpy as np
 
 from spacegc_envs.scenarios import Scenario
 
@@ -113,8 +114,16 @@ def make_integrator(
     terminal_events: list | None = None,
     tolerance: float | None = None,
     compact_mode: bool = False,
-) -> hy.taylor_adaptive:
+    batch_size: int | None = None,
+    parameters=None,
+):
     """A Taylor-adaptive integrator of the equations of motion, ZOH-controlled by default.
+
+    ``terminal_events`` are ``(expression, direction)`` pairs (an expression that crosses zero,
+    a ``heyoka.event_direction``). With ``batch_size`` the integrator is a
+    ``taylor_adaptive_batch`` of that many independent lanes (heyoka's SIMD batch mode; each lane
+    has its own state, time, parameters and events), else a scalar ``taylor_adaptive``.
+    ``parameters`` are the initial runtime parameter values (default zeros).
 
     The initial state is a placeholder on a unit circular orbit; environments set time and state at
     each reset and reuse the integrator (it is compiled once).
@@ -129,11 +138,24 @@ def make_integrator(
         if not (0 < tolerance < 1) or not math.isfinite(tolerance):
             raise ValueError(f"tolerance must be in (0, 1), got {tolerance!r}")
         kwargs["tol"] = tolerance
+    if parameters is not None:
+        kwargs["pars"] = parameters
+    events = terminal_events or []
     _builds += 1
-    return hy.taylor_adaptive(
+    if batch_size is None:
+        return hy.taylor_adaptive(
+            system,
+            placeholder,
+            t_events=[hy.t_event(e, direction=d) for e, d in events],
+            compact_mode=compact_mode,
+            **kwargs,
+        )
+    if not isinstance(batch_size, int) or batch_size < 1:
+        raise ValueError(f"batch_size must be a positive int, got {batch_size!r}")
+    return hy.taylor_adaptive_batch(
         system,
-        placeholder,
-        t_events=terminal_events or [],
+        np.repeat(np.array(placeholder)[:, None], batch_size, axis=1),
+        t_events=[hy.t_event_batch(e, direction=d) for e, d in events],
         compact_mode=compact_mode,
         **kwargs,
     )

@@ -55,9 +55,9 @@ def test_stage_hand_over_gives_the_single_integrator_episode(env_id):
     altitude = u.terminal_events.surface_model.altitude_expression(
         length * x, length * y, length * z
     )
-    surface = hy.t_event(
+    surface = (
         (altitude - u.terminal_events.surface_level_m) / length,
-        direction=hy.event_direction.negative,
+        hy.event_direction.negative,
     )
     ta = make_integrator(u.constants, terminal_events=[surface], compact_mode=True)
     ta.state[:] = u._initial_state

@@ -38,6 +38,10 @@ class ControlMode:
     name: str = ""
 
     def __init__(self, constants: NonDimensionalConstants, fuel_optimal: bool) -> None:
+        # Runtime parameters [0, step_parameter_count) change at every step; the others (network
+        # weights) only when ``parameters_version`` changes.
+        self.step_parameter_count = 0
+        self.parameters_version = 0
         self.constants = constants
         self.fuel_optimal = fuel_optimal
         self.action_dim = 4 if fuel_optimal else 3
@@ -62,8 +66,9 @@ class ControlMode:
         self.pars = integrator.pars
         self.state = integrator.state
 
-    def apply(self, action: np.ndarray, step_duration: float) -> None:
-        """Set the integrator up for one step of ``action`` taken at the current state."""
+    def apply(self, action: np.ndarray, step_duration: float, pre_activation=None) -> None:
+        """Set the integrator up for one step of ``action`` taken at the current state
+        (``pre_activation``: see :meth:`IntegratedPolicy.apply`; other modes ignore it)."""
         raise NotImplementedError
 
     def set_actuator_error(self, engine_on: bool, thrust_error: tuple[float, float, float]) -> None:
@@ -76,13 +81,17 @@ class ZeroOrderHold(ControlMode):
 
     name = "zoh"
 
+    def __init__(self, constants, fuel_optimal) -> None:
+        super().__init__(constants, fuel_optimal)
+        self.step_parameter_count = 4
+
     def expressions(self):
         return hy.par[0], (hy.par[1], hy.par[2], hy.par[3])
 
     def parameter_count(self) -> int:
         return 4
 
-    def apply(self, action, step_duration) -> None:
+    def apply(self, action, step_duration, pre_activation=None) -> None:
         throttle, (ux, uy, uz) = control.action_to_control(action, self.fuel_optimal)
         pars = self.pars
         if throttle == 0.0 or not self.engine_on:
@@ -120,7 +129,7 @@ class IntegratedPolicy(ControlMode):
         if network.output_activation != "tanh":
             raise ValueError("integrated mode needs a network with a tanh output (the action box)")
         self.network = network
-        self._weights_offset = self.action_dim + 4
+        self._weights_offset = self.step_parameter_count = self.action_dim + 4
         self._initial_weights = network.validate_parameters(
             network.initial_parameters()
             if network_parameters is None
@@ -148,6 +157,7 @@ class IntegratedPolicy(ControlMode):
     def set_network_parameters(self, flat) -> None:
         weights = self.network.validate_parameters(flat_parameters(flat))
         self.pars[self._weights_offset :] = weights
+        self.parameters_version += 1
         # The per-step mean uses the same numbers as the integrator: a copy split into layers.
         self._layers = self.network.unflatten(weights.copy())
 
@@ -158,11 +168,24 @@ class IntegratedPolicy(ControlMode):
         """The network's action (mean) at a non-dimensional state."""
         return self.network.numpy_forward_layers(observation_state, self._layers)
 
-    def apply(self, action, step_duration) -> None:
+    def pre_activation_function(self, batch_size: int):
+        """A compiled heyoka function of the network's pre-activations z(x) for ``batch_size``
+        states at once, with this mode's parameter layout: call it as
+        ``f(states (dimension, batch_size), pars=pars, outputs=z)`` with an integrator's ``pars``."""
+        inputs = state_variables(self.constants.dimension)
+        z = self.network.heyoka_outputs(inputs, self._weights_offset, pre_activation=True)
+        return hy.cfunc(z, inputs, compact_mode=True, batch_size=batch_size)
+
+    def apply(self, action, step_duration, pre_activation=None) -> None:
+        """Hold the perturbation of ``action``; ``pre_activation`` is z at the current state (a
+        list) when the caller has already computed it (the batched vector env), else computed here."""
         n_a = self.action_dim
-        z = self.network.numpy_forward_layers(
-            self.state[: self.constants.dimension], self._layers, pre_activation=True
-        ).tolist()
+        if pre_activation is None:
+            z = self.network.numpy_forward_layers(
+                self.state[: self.constants.dimension], self._layers, pre_activation=True
+            ).tolist()
+        else:
+            z = pre_activation
         bound = 1.0 - self.ACTION_MARGIN
         pars = self.pars
         for k in range(n_a):
@@ -182,7 +205,7 @@ class Impulsive(ControlMode):
     def parameter_count(self) -> int:
         return 0
 
-    def apply(self, action, step_duration) -> None:
+    def apply(self, action, step_duration, pre_activation=None) -> None:
         throttle, (ux, uy, uz) = control.action_to_control(action, self.fuel_optimal)
         if throttle == 0.0 or not self.engine_on:
             return

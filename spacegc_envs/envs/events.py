@@ -1,4 +1,7 @@
-"""Terminal events of an episode, as heyoka ``t_event`` objects, in non-dimensional units.
+"""Terminal events of an episode, as ``(expression, direction)`` pairs in non-dimensional units.
+
+:func:`spacegc_envs.dynamics.make_integrator` turns them into heyoka ``t_event`` objects (or
+``t_event_batch`` ones for the batched vector environment).
 
 The integrator stops exactly on the first event to trigger (heyoka locates its time by
 polynomial root finding on the Taylor expansion), so an episode ends at the event, not at a step
@@ -33,7 +36,8 @@ STAGE_SWITCH_PREFIX = "stage:"
 
 @dataclass(frozen=True)
 class Stage:
-    """The events of one integrator and the outcome name of each, in integrator order."""
+    """The events of one integrator (``(expression, direction)`` pairs) and the outcome name of
+    each, in integrator order."""
 
     events: list
     outcomes: tuple[str, ...]
@@ -110,20 +114,18 @@ def build_terminal_events(scenario: Scenario, target) -> TerminalEvents:
     x, y, z = hy.make_vars("x", "y", "z")
     negative, positive = hy.event_direction.negative, hy.event_direction.positive
     escape = scenario.escape_radius_m / length_m
-    escape_event = hy.t_event(escape * escape - _radius_squared(x, y, z), direction=negative)
+    escape_event = (escape * escape - _radius_squared(x, y, z), negative)
     crash_events, crash_outcomes = [], []
     if scenario.crash_radius_m is not None:
         crash = scenario.crash_radius_m / length_m
-        crash_events.append(
-            hy.t_event(_radius_squared(x, y, z) - crash * crash, direction=negative)
-        )
+        crash_events.append((_radius_squared(x, y, z) - crash * crash, negative))
         crash_outcomes.append("crash")
 
     if isinstance(scenario.event, SphereEvent):
         tx, ty, tz = target.position_expression(hy.time)
         radius = scenario.event.radius_m / length_m
         distance_squared = _radius_squared(x - tx, y - ty, z - tz)
-        sphere = hy.t_event(distance_squared - radius * radius, direction=negative)
+        sphere = (distance_squared - radius * radius, negative)
         stage = Stage(
             [sphere, *crash_events, escape_event], (TARGET_EVENT, *crash_outcomes, "escape")
         )
@@ -141,13 +143,13 @@ def build_terminal_events(scenario: Scenario, target) -> TerminalEvents:
     bound = _bounding_radius_cached(scenario.event.body, level_m) / length_m
     inside = _radius_squared(x, y, z) - bound * bound
     altitude_m = model.altitude_expression(length_m * x, length_m * y, length_m * z)
-    surface = hy.t_event((altitude_m - level_m) / length_m, direction=negative)
+    surface = ((altitude_m - level_m) / length_m, negative)
     far = Stage(
-        [hy.t_event(inside, direction=negative), *crash_events, escape_event],
+        [(inside, negative), *crash_events, escape_event],
         (f"{STAGE_SWITCH_PREFIX}1", *crash_outcomes, "escape"),
     )
     near = Stage(
-        [surface, hy.t_event(inside, direction=positive), *crash_events],
+        [surface, (inside, positive), *crash_events],
         (TARGET_EVENT, f"{STAGE_SWITCH_PREFIX}0", *crash_outcomes),
         compact_mode=True,
     )

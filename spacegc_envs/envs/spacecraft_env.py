@@ -92,25 +92,19 @@ class SpacecraftGuidanceEnv(gym.Env):
             control_mode, self.constants, self._fuel_optimal, network, network_parameters
         )
         self.terminal_events = build_terminal_events(s, self._target)
-        throttle, direction = self._control.expressions()
         # One integrator per event stage (two for the landings, see envs/events.py), each
         # compiled once. A network in the right-hand side is thousands of operations: compact
         # mode compiles it in about a second (non-compact: 90 s cold); see the README.
         integrated = self._control.name == "integrated"
-        self._integrators = [
-            make_integrator(
-                self.constants,
-                throttle=throttle,
-                direction=direction,
-                terminal_events=stage.events,
-                tolerance=integrator_tolerance,
-                compact_mode=(
-                    (integrated or stage.compact_mode)
-                    if integrator_compact_mode is None
-                    else bool(integrator_compact_mode)
-                ),
-            )
+        self._integrator_tolerance = integrator_tolerance
+        self._stage_compact_modes = [
+            (integrated or stage.compact_mode)
+            if integrator_compact_mode is None
+            else bool(integrator_compact_mode)
             for stage in self.terminal_events.stages
+        ]
+        self._integrators = [
+            self._make_stage_integrator(stage) for stage in range(len(self.terminal_events.stages))
         ]
         self._stage = 0
         self._integrator = self._integrators[0]
@@ -166,6 +160,14 @@ class SpacecraftGuidanceEnv(gym.Env):
         return self._observation(), {"time_of_flight_s": 0.0}
 
     def step(self, action):
+        start = self._begin_step(action)
+        outcome = int(self._integrator.propagate_until(start[1])[0])
+        return self._finish_step(start, outcome)
+
+    # The three parts of a step, so that the batched vector environment can integrate many
+    # environments' first part in one SIMD integrator (envs/batched_vector_env.py).
+    def _begin_step(self, action, pre_activation=None) -> tuple[float, float, float]:
+        """Validate ``action`` and set the integrator up; ``(t0, t_next, mass_before)``."""
         if self._needs_reset:
             raise RuntimeError(
                 "step() called on a finished episode (or before reset()); call reset() first"
@@ -174,8 +176,13 @@ class SpacecraftGuidanceEnv(gym.Env):
         t0 = self._integrator.time
         mass_before = self._state[6] if self._fuel_optimal else 1.0
         t_next = min(t0 + self._step_interval, self._time_limit)
-        self._control.apply(action, t_next - t0)
-        outcome = self._propagate(t_next)
+        self._control.apply(action, t_next - t0, pre_activation)
+        return t0, t_next, mass_before
+
+    def _finish_step(self, start: tuple[float, float, float], outcome: int):
+        """The step's result, once the active integrator stopped with heyoka ``outcome``."""
+        t0, t_next, mass_before = start
+        event = self._resolve(outcome, t_next)
         self._steps += 1
         t1 = self._integrator.time
         if self._fuel_optimal:
@@ -183,7 +190,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         else:
             reward = -(t1 - t0) * self._time_reward_scale
 
-        end = self._episode_end(outcome, t1)
+        end = self._episode_end(event, t1)
         if self.render_mode is not None:
             self._trajectory.append(self._state.copy())
         observation = self._observation()
@@ -245,6 +252,34 @@ class SpacecraftGuidanceEnv(gym.Env):
         state = self._state[: self._dimension] if observation is None else observation
         return policy.mean_action(np.asarray(state, dtype=np.float64))
 
+    def _make_stage_integrator(self, stage: int, batch_size: int | None = None, parameters=None):
+        """A (batch) integrator of event stage ``stage`` with this environment's options."""
+        throttle, direction = self._control.expressions()
+        return make_integrator(
+            self.constants,
+            throttle=throttle,
+            direction=direction,
+            terminal_events=self.terminal_events.stages[stage].events,
+            tolerance=self._integrator_tolerance,
+            compact_mode=self._stage_compact_modes[stage],
+            batch_size=batch_size,
+            parameters=parameters,
+        )
+
+    def _use_stage_integrator(self, stage: int, integrator) -> None:
+        """Replace stage ``stage``'s integrator (the batched vector env puts a lane of its batch
+        integrator here), keeping the current state, time and parameters."""
+        previous = self._integrators[stage]
+        integrator.pars[:] = previous.pars
+        integrator.state[:] = previous.state
+        integrator.time = previous.time
+        self._integrators[stage] = integrator
+        if self._stage == stage:
+            self._control.rebind(integrator)
+            self._integrator = integrator
+            self._pars = integrator.pars
+            self._state = integrator.state
+
     def _integrated_policy(self, method: str) -> IntegratedPolicy:
         if not isinstance(self._control, IntegratedPolicy):
             raise RuntimeError(
@@ -265,10 +300,10 @@ class SpacecraftGuidanceEnv(gym.Env):
     def _observation(self) -> np.ndarray:
         return self._state.astype(self._observation_dtype)
 
-    def _propagate(self, t_next: float) -> str | None:
-        """Integrate to ``t_next`` across stage hand-overs; the event that stopped it, or None."""
+    def _resolve(self, outcome: int, t_next: float) -> str | None:
+        """The event that ended the integration to ``t_next`` (``None``: it reached ``t_next``),
+        given the active integrator's heyoka ``outcome``; stage hand-overs continue it."""
         while True:
-            outcome = int(self._integrator.propagate_until(t_next)[0])
             if outcome == _TIME_LIMIT:
                 return None
             outcomes = self.terminal_events.stages[self._stage].outcomes
@@ -283,6 +318,7 @@ class SpacecraftGuidanceEnv(gym.Env):
                 return name
             stage = int(name.removeprefix(STAGE_SWITCH_PREFIX))
             self._enter_stage(stage, self._integrator.time, self._state)
+            outcome = int(self._integrator.propagate_until(t_next)[0])
 
     def _enter_stage(self, stage: int, t: float, state: np.ndarray) -> None:
         """Make ``stage``'s integrator the active one, at time ``t`` and ``state``."""

@@ -1,0 +1,323 @@
+"""Many environments in the SIMD lanes of one heyoka batch integrator: the batched vector env.
+
+``gymnasium.make_vec("SpaceGC/Psyche-v0", num_envs=8, vectorization_mode="vector_entry_point",
+control_mode="integrated")`` gives a :class:`BatchedVectorEnv`: ``num_envs`` ordinary
+environments (``envs[i]``, which keep all of the episode logic: actions, rewards, events,
+``info``, actuator errors, reset options, network weights) whose integrations are done together
+in one ``heyoka.taylor_adaptive_batch``. Heyoka's batch mode evaluates the Taylor recursion of
+all lanes with the same vector instructions, which is where the cost of the integrated policy
+lies: a 3x32 network costs ~83 us per order-20 Taylor step alone and ~34 us per lane in a batch
+of 4 (this machine, see the README).
+
+How a step runs (each lane is independent: its result does not depend on the other lanes'
+actions or states, bit for bit, which the tests check):
+
+1. each sub-environment validates its action and sets its control up (``_begin_step``); in
+   integrated mode the network's pre-activations at all lanes' states come from one batched
+   compiled function, with the same weights as the integrator;
+2. lanes in event stage 0 (all of a rendezvous, the far stage of a landing) copy state,
+   time and per-step parameters into their lane, and the batch integrator propagates them to
+   their own step ends; a terminal event in one lane stops the others at the end of their
+   current Taylor step, and they resume with the next call, so their step sequence is unchanged;
+3. each lane's state goes back to its sub-environment, which finishes the step
+   (``_finish_step``): a stage hand-over (reaching a landing's near-surface sphere) continues in
+   the sub-environment's own scalar integrator, as do lanes that start the step near the surface.
+
+Results equal those of a ``SyncVectorEnv`` of the same environments to rounding (batch and scalar
+integrators differ by ~1e-14 relative, from vectorised elementary functions), with the same
+outcomes. Uncertainty wrappers (``spacegc_envs.wrappers``) wrap single environments: use them
+with ``vectorization_mode="sync"`` or ``"async"``; here actuator errors and initial conditions
+are reachable through ``call("set_actuator_error", ...)`` and ``reset(options=...)``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import heyoka as hy
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from spacegc_envs.envs.control_modes import IntegratedPolicy
+from spacegc_envs.envs.scenario_envs import Comet67PEnv, EarthMarsEnv, GTOC11Env, PsycheEnv
+from spacegc_envs.envs.spacecraft_env import SpacecraftGuidanceEnv
+
+_TIME_LIMIT = int(hy.taylor_outcome.time_limit)
+# A lane that stopped at one of its step boundaries because another lane's terminal event fired.
+_STOPPED_FOR_ANOTHER_LANE = int(hy.taylor_outcome.success)
+# Propagation calls per step before giving up (each call advances every running lane by at least
+# one Taylor step, so this is only reached by a stalled integration).
+_MAX_PROPAGATION_CALLS = 100_000
+
+
+class BatchLane:
+    """Lane ``index`` of a batch integrator, standing in for a sub-environment's scalar stage-0
+    integrator: ``state`` and ``pars`` are views of the lane's column, so the sub-environment
+    reads and writes the batch integrator directly and nothing is copied per step."""
+
+    def __init__(self, batch, index: int) -> None:
+        self._batch, self._index = batch, index
+        self.state = batch.state[:, index]
+        self.pars = batch.pars[:, index]
+        # A live view of the lanes' times (reading batch.time builds a new view each time).
+        self._times = batch.time
+
+    @property
+    def time(self) -> float:
+        return float(self._times[self._index])
+
+    @time.setter
+    def time(self, value: float) -> None:
+        # Through the double-length time, so that the other lanes keep theirs bit for bit.
+        high, low = (np.array(part) for part in self._batch.dtime)
+        high[self._index], low[self._index] = value, 0.0
+        self._batch.set_dtime(high, low)
+
+    def reset_cooldowns(self) -> None:
+        self._batch.reset_cooldowns(self._index)
+
+    def propagate_until(self, t: float) -> tuple[int]:
+        """Integrate this lane alone (the others held where they are) to ``t``; used when a
+        landing's lane comes back from the near-surface stage in the middle of a step."""
+        batch, index = self._batch, self._index
+        targets = np.array(batch.time)
+        targets[index] = t
+        for _ in range(_MAX_PROPAGATION_CALLS):
+            batch.propagate_until(targets)
+            outcome = int(batch.propagate_res[index][0])
+            if outcome != _STOPPED_FOR_ANOTHER_LANE:
+                return (outcome,)
+        raise RuntimeError(f"the batch integration of lane {index} did not reach t = {t}")
+
+
+class BatchedVectorEnv(VectorEnv):
+    """``num_envs`` environments of one kind, integrated together in heyoka's batch mode.
+
+    Arguments: ``num_envs``, ``autoreset_mode`` (Gymnasium's ``AutoresetMode``: ``NEXT_STEP``,
+    the default, ``SAME_STEP`` with ``final_obs`` / ``final_info`` in ``info``, or ``DISABLED``
+    with ``reset(options={"reset_mask": mask})``), and the keywords of the environment
+    (``control_mode``, ``network_parameters``, scenario fields, ...), the same for every lane.
+    ``reset(seed=s)`` seeds lane i with ``s + i``, as Gymnasium's vector envs do.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+        "render_modes": ["rgb_array"],
+    }
+    env_class: ClassVar[type[SpacecraftGuidanceEnv]] = SpacecraftGuidanceEnv
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        *,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        **env_kwargs: Any,
+    ) -> None:
+        if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
+        self.autoreset_mode = AutoresetMode(autoreset_mode)
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        # Identical integrators: heyoka's in-memory cache compiles the first one only.
+        self.envs = [self.env_class(**env_kwargs) for _ in range(num_envs)]
+        first = self.envs[0]
+        self.num_envs = num_envs
+        self.render_mode = first.render_mode
+        self.single_observation_space = first.observation_space
+        self.single_action_space = first.action_space
+        self.observation_space = batch_space(first.observation_space, num_envs)
+        self.action_space = batch_space(first.action_space, num_envs)
+
+        parameters = np.column_stack([np.asarray(e._integrators[0].pars) for e in self.envs])
+        self._batch = first._make_stage_integrator(
+            0, batch_size=num_envs, parameters=parameters if parameters.size else None
+        )
+        for i, env in enumerate(self.envs):
+            env._use_stage_integrator(0, BatchLane(self._batch, i))
+        self._times = self._batch.time  # a live view
+        control = first._control
+        self._pre_activation = None
+        if isinstance(control, IntegratedPolicy):
+            self._pre_activation = control.pre_activation_function(num_envs)
+            self._z = np.empty((control.action_dim, num_envs))
+        self._autoreset = np.zeros(num_envs, dtype=bool)
+        self._observations = np.zeros(
+            (num_envs, *first.observation_space.shape), dtype=first.observation_space.dtype
+        )
+
+    # ----------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        n = self.num_envs
+        if seed is None:
+            seeds: list = [None] * n
+        elif isinstance(seed, int | np.integer):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"got {len(seeds)} seeds for num_envs={n}")
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            mask = np.ones(n, dtype=bool)
+        else:
+            mask = np.asarray(mask)
+            if mask.shape != (n,) or mask.dtype != np.bool_ or not mask.any():
+                raise ValueError(
+                    f"options['reset_mask'] must be a bool array of shape ({n},) with a True, "
+                    f"got {mask!r}"
+                )
+        infos: dict = {}
+        for i in np.flatnonzero(mask):
+            self._observations[i], info = self.envs[i].reset(seed=seeds[i], options=options)
+            infos = self._add_info(infos, info, i)
+            self._autoreset[i] = False
+        return self._observations.copy(), infos
+
+    def step(self, actions):
+        n, envs, batch = self.num_envs, self.envs, self._batch
+        actions = np.asarray(actions, dtype=np.float64)
+        expected = (n, *self.single_action_space.shape)
+        if actions.shape != expected:
+            raise ValueError(f"actions must have shape {expected}, got {actions.shape}")
+        rewards = np.zeros(n)
+        terminated = np.zeros(n, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        infos: dict = {}
+        z = None
+        if self._pre_activation is not None:
+            # Valid for the lanes in the batch (stage 0), whose state and weights it holds.
+            self._pre_activation(batch.state, pars=batch.pars, outputs=self._z)
+            z = self._z.T.tolist()
+        starts: list = [None] * n
+        targets = self._times.copy()  # lanes not integrated here stay where they are
+        in_batch, alone = [], []
+        for i, env in enumerate(envs):
+            if self.autoreset_mode is AutoresetMode.NEXT_STEP and self._autoreset[i]:
+                self._observations[i], info = env.reset()
+                infos = self._add_info(infos, info, i)
+                continue
+            if env._stage == 0:
+                starts[i] = env._begin_step(actions[i], None if z is None else z[i])
+                targets[i] = starts[i][1]
+                in_batch.append(i)
+            else:
+                starts[i] = env._begin_step(actions[i])
+                alone.append(i)
+
+        outcomes = self._propagate_batch(in_batch, targets)
+        results = [(i, envs[i]._finish_step(starts[i], outcomes[i])) for i in in_batch]
+        for i in alone:
+            outcome = int(envs[i]._integrator.propagate_until(starts[i][1])[0])
+            results.append((i, envs[i]._finish_step(starts[i], outcome)))
+
+        lane_infos = []
+        for i, (observation, reward, term, trunc, info) in results:
+            self._observations[i], rewards[i] = observation, reward
+            terminated[i], truncated[i] = term, trunc
+            if (term or trunc) and self.autoreset_mode is AutoresetMode.SAME_STEP:
+                infos = self._add_info(infos, {"final_obs": observation, "final_info": info}, i)
+                self._observations[i], info = envs[i].reset()
+            lane_infos.append((i, info))
+        self._autoreset = terminated | truncated
+        return (
+            self._observations.copy(),
+            rewards,
+            terminated,
+            truncated,
+            self._merge_infos(infos, lane_infos),
+        )
+
+    def _merge_infos(self, infos: dict, lane_infos: list) -> dict:
+        """Gymnasium's vector ``info`` layout (arrays and ``_key`` masks) from per-lane infos,
+        with a fast path for the common mid-episode step (only ``time_of_flight_s``)."""
+        if not infos and all(info.keys() == {"time_of_flight_s"} for _, info in lane_infos):
+            times = np.zeros(self.num_envs)
+            mask = np.zeros(self.num_envs, dtype=bool)
+            for i, info in lane_infos:
+                times[i] = info["time_of_flight_s"]
+                mask[i] = True
+            return {"time_of_flight_s": times, "_time_of_flight_s": mask}
+        for i, info in lane_infos:
+            infos = self._add_info(infos, info, i)
+        return infos
+
+    # ----------------------------------------------------------------------------------------
+    def _propagate_batch(self, lanes: list[int], targets: np.ndarray) -> dict[int, int]:
+        """Integrate ``lanes`` to their ``targets`` in the batch integrator (the other lanes'
+        targets are their current times); the heyoka outcome of each lane."""
+        outcomes: dict[int, int] = {}
+        batch, running, times = self._batch, lanes, self._times
+        for _ in range(_MAX_PROPAGATION_CALLS):
+            if not running:
+                return outcomes
+            batch.propagate_until(targets)
+            results = batch.propagate_res
+            still_running = []
+            for i in running:
+                outcome = int(results[i][0])
+                if outcome == _STOPPED_FOR_ANOTHER_LANE:
+                    still_running.append(i)
+                else:
+                    outcomes[i] = outcome
+                    # Held where it stopped while the other lanes go on.
+                    targets[i] = times[i]
+            running = still_running
+        raise RuntimeError(
+            f"the batch integration of lanes {running} did not reach the step end in "
+            f"{_MAX_PROPAGATION_CALLS} calls"
+        )
+
+    # ----------------------------------------------------------------------------------------
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """Call a sub-environment method (or read an attribute) on every lane; a tuple of results.
+
+        ``call("set_network_parameters", w)`` loads new weights into every lane: they are written
+        into the batch integrator's parameters, so nothing is recompiled."""
+        results = []
+        for env in self.envs:
+            attribute = getattr(env, name)
+            results.append(attribute(*args, **kwargs) if callable(attribute) else attribute)
+        return tuple(results)
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        return tuple(getattr(env, name) for env in self.envs)
+
+    def set_attr(self, name: str, values: Any) -> None:
+        if not isinstance(values, list | tuple):
+            values = [values] * self.num_envs
+        if len(values) != self.num_envs:
+            raise ValueError(f"got {len(values)} values for num_envs={self.num_envs}")
+        for env, value in zip(self.envs, values, strict=True):
+            setattr(env, name, value)
+
+    def render(self) -> tuple:
+        return tuple(env.render() for env in self.envs)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        for env in self.envs:
+            env.close()
+
+
+class GTOC11VectorEnv(BatchedVectorEnv):
+    """:class:`BatchedVectorEnv` of :class:`~spacegc_envs.envs.scenario_envs.GTOC11Env`."""
+
+    env_class = GTOC11Env
+
+
+class EarthMarsVectorEnv(BatchedVectorEnv):
+    """:class:`BatchedVectorEnv` of :class:`~spacegc_envs.envs.scenario_envs.EarthMarsEnv`."""
+
+    env_class = EarthMarsEnv
+
+
+class PsycheVectorEnv(BatchedVectorEnv):
+    """:class:`BatchedVectorEnv` of :class:`~spacegc_envs.envs.scenario_envs.PsycheEnv`."""
+
+    env_class = PsycheEnv
+
+
+class Comet67PVectorEnv(BatchedVectorEnv):
+    """:class:`BatchedVectorEnv` of :class:`~spacegc_envs.envs.scenario_envs.Comet67PEnv`."""
+
+    env_class = Comet67PEnv
