@@ -44,9 +44,15 @@ def register_envs() -> None:
             continue
         # No max_episode_steps here: the environment truncates itself at its scenario's step
         # limit, so the limit is reported in ``info`` and identical with or without ``make``.
+        # ``gymnasium.make_vec(env_id, num_envs)`` gives the batched vector env (one heyoka batch
+        # integrator for all lanes), as CartPole's vector entry point does; "sync" and "async"
+        # modes remain available (and are needed for per-env wrappers).
         register(
             id=env_id,
             entry_point=f"spacegc_envs.envs.scenario_envs:{class_name}",
+            vector_entry_point=(
+                f"spacegc_envs.envs.batched_vector_env:{class_name.removesuffix('Env')}VectorEnv"
+            ),
         )
 
 

@@ -21,16 +21,29 @@ ACTION_BOUND_TOLERANCE = 1e-6
 ZERO_DIRECTION_NORM = 1e-9
 
 
-def action_to_control(action, fuel_optimal: bool) -> tuple[float, tuple[float, float, float]]:
-    """``(throttle, unit direction)`` of a validated action (a sequence of floats).
-
-    Raises ``ValueError`` for a component outside [-1, 1] (beyond round-off) or not finite.
-    """
+def checked_action_values(action) -> list[float]:
+    """The action's components as floats; ``ValueError`` for one outside [-1, 1] (beyond
+    round-off) or not finite."""
     values = action.tolist() if hasattr(action, "tolist") else list(action)
     for v in values:
         # False for NaN as well as for out-of-range values.
         if not (-1.0 - ACTION_BOUND_TOLERANCE <= v <= 1.0 + ACTION_BOUND_TOLERANCE):
             raise ValueError(f"action {values} has a component outside [-1, 1] or not finite")
+    return values
+
+
+def is_coast(values: list[float], fuel_optimal: bool) -> bool:
+    """Whether checked action ``values`` have a zero direction (no thrust)."""
+    dx, dy, dz = values[1:4] if fuel_optimal else values[0:3]
+    return math.sqrt(dx * dx + dy * dy + dz * dz) < ZERO_DIRECTION_NORM
+
+
+def action_to_control(action, fuel_optimal: bool) -> tuple[float, tuple[float, float, float]]:
+    """``(throttle, unit direction)`` of an action (a sequence of floats).
+
+    Raises ``ValueError`` for a component outside [-1, 1] (beyond round-off) or not finite.
+    """
+    values = checked_action_values(action)
     if fuel_optimal:
         throttle = min(max(0.5 * (values[0] + 1.0), 0.0), 1.0)
         dx, dy, dz = values[1:]

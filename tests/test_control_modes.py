@@ -245,3 +245,26 @@ def test_same_seed_same_actions_same_episode_in_every_mode(env_id, mode):
         runs.append(b"".join(record))
         rng = np.random.default_rng(2)
     assert runs[0] == runs[1]
+
+
+@pytest.mark.parametrize("mode", ["integrated", "impulsive", "zoh"])
+def test_bad_actions_are_refused_in_every_mode_before_integrating(mode):
+    env = gym.make("SpaceGC/Psyche-v0", control_mode=mode)
+    env.reset(seed=0)
+    state = env.unwrapped._state.copy()
+    for bad in ([np.nan, 0.0, 0.0, 1.0], [0.0, 1.5, 0.0, 0.0]):
+        with pytest.raises(ValueError, match=r"outside \[-1, 1\] or not finite"):
+            env.step(np.array(bad))
+    assert np.array_equal(env.unwrapped._state, state)  # nothing was integrated
+    env.step(np.array([1.0, 0.0, 0.0, 1.0]))  # and the env is still usable
+
+
+def test_a_zero_direction_is_a_coast_in_integrated_mode():
+    env = gym.make("SpaceGC/EarthMars-v0", control_mode="integrated")
+    env.reset(seed=0)
+    observation, reward, *_ = env.step(np.array([1.0, 0.0, 0.0, 0.0]))
+    assert reward == 0.0 and observation[6] == 1.0
+    coast = gym.make("SpaceGC/EarthMars-v0", control_mode="zoh")
+    coast.reset(seed=0)
+    expected, *_ = coast.step(np.array([1.0, 0.0, 0.0, 0.0]))
+    assert np.allclose(observation, expected, rtol=1e-6)

@@ -78,8 +78,9 @@ class BatchLane:
         self._batch.reset_cooldowns(self._index)
 
     def propagate_until(self, t: float) -> tuple[int]:
-        """Integrate this lane alone (the others held where they are) to ``t``; used when a
-        landing's lane comes back from the near-surface stage in the middle of a step."""
+        """Integrate this lane alone (the others held where they are) to ``t``: when a landing's
+        lane comes back from the near-surface stage within a step, or a sub-environment is
+        stepped on its own."""
         batch, index = self._batch, self._index
         targets = np.array(batch.time)
         targets[index] = t
@@ -190,7 +191,6 @@ class BatchedVectorEnv(VectorEnv):
             self._pre_activation(batch.state, pars=batch.pars, outputs=self._z)
             z = self._z.T.tolist()
         starts: list = [None] * n
-        targets = self._times.copy()  # lanes not integrated here stay where they are
         in_batch, alone = [], []
         for i, env in enumerate(envs):
             if self.autoreset_mode is AutoresetMode.NEXT_STEP and self._autoreset[i]:
@@ -199,12 +199,15 @@ class BatchedVectorEnv(VectorEnv):
                 continue
             if env._stage == 0:
                 starts[i] = env._begin_step(actions[i], None if z is None else z[i])
-                targets[i] = starts[i][1]
                 in_batch.append(i)
             else:
                 starts[i] = env._begin_step(actions[i])
                 alone.append(i)
 
+        # After the resets above: lanes not integrated here must stay where they now are.
+        targets = self._times.copy()
+        for i in in_batch:
+            targets[i] = starts[i][1]
         outcomes = self._propagate_batch(in_batch, targets)
         results = [(i, envs[i]._finish_step(starts[i], outcomes[i])) for i in in_batch]
         for i in alone:

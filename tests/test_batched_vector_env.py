@@ -1,0 +1,207 @@
+"""The batched vector env: lanes of one heyoka batch integrator behave as independent envs."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import spacegc_envs
+from spacegc_envs.dynamics import integrator_build_count
+from spacegc_envs.envs import SpacecraftGuidanceEnv
+from spacegc_envs.envs.batched_vector_env import BatchedVectorEnv
+from spacegc_envs.guidance import ZemZevGuidance
+
+FINAL_KEYS = ("position_error_m", "velocity_error_m_s", "mass_kg", "time_of_flight_s")
+
+
+def random_actions(space_shape, n_envs, n_steps, seed=0):
+    return np.random.default_rng(seed).uniform(-1.0, 1.0, (n_steps, n_envs, *space_shape))
+
+
+def test_make_vec_gives_the_batched_env_and_sync_stays_available():
+    for env_id in spacegc_envs.env_ids():
+        vector = gym.make_vec(env_id, num_envs=2)
+        assert isinstance(vector, BatchedVectorEnv)
+        assert vector.spec.id == env_id
+        assert vector.observation_space.shape == (2, *vector.single_observation_space.shape)
+        vector.close()
+    sync = gym.make_vec("SpaceGC/Psyche-v0", num_envs=2, vectorization_mode="sync")
+    assert isinstance(sync, gym.vector.SyncVectorEnv)
+
+
+@pytest.mark.parametrize(
+    ("scenario", "mode", "n_steps"),
+    [
+        ("gtoc11", "integrated", 150),
+        ("earth_mars", "integrated", 150),
+        ("psyche", "integrated", 300),
+        ("67p", "integrated", 120),
+        ("psyche", "zoh", 300),
+        ("earth_mars", "impulsive", 150),
+    ],
+)
+def test_lanes_equal_independent_scalar_envs(scenario, mode, n_steps):
+    """Same actions, same episodes (outcomes and every state) as scalar envs, to rounding; the
+    landings' lanes cross into and out of the near-surface stage with random actions."""
+    n = 3
+    vector = BatchedVectorEnv(
+        n, scenario=scenario, control_mode=mode, autoreset_mode=AutoresetMode.SAME_STEP
+    )
+    scalars = [SpacecraftGuidanceEnv(scenario, control_mode=mode) for _ in range(n)]
+    vector.reset(seed=5)
+    for i, env in enumerate(scalars):
+        env.reset(seed=5 + i)
+    worst, ends, stage_changes = 0.0, 0, 0
+    stages = [0] * n
+    # Landings fly ZEM/ZEV plus noise, so that lanes reach the surface.
+    guidance = ZemZevGuidance(vector.envs[0].scenario) if scenario in ("psyche", "67p") else None
+    rng = np.random.default_rng(0)
+    observations, flight_times = vector.envs[0]._observation()[None].repeat(n, 0), np.zeros(n)
+    for actions in random_actions(vector.single_action_space.shape, n, n_steps):
+        if guidance is not None:
+            actions = np.clip(
+                [guidance(observations[i], flight_times[i]) for i in range(n)]
+                + rng.normal(0.0, 0.3, actions.shape),
+                -1.0,
+                1.0,
+            )
+        observations, rewards, terminated, truncated, infos = vector.step(actions)
+        flight_times = np.where(terminated | truncated, 0.0, infos["time_of_flight_s"])
+        for i, env in enumerate(scalars):
+            _, reward, term, trunc, info = env.step(actions[i])
+            assert (terminated[i], truncated[i]) == (term, trunc)
+            assert rewards[i] == pytest.approx(reward, rel=1e-9, abs=1e-12)
+            if term or trunc:
+                ends += 1
+                assert infos["final_info"]["outcome"][i] == info["outcome"]
+                for key in FINAL_KEYS:
+                    final = infos["final_info"][key][i]
+                    worst = max(worst, abs(final - info[key]) / max(abs(info[key]), 1.0))
+                env.reset()
+            lane = vector.envs[i]
+            worst = max(worst, float(np.abs(np.array(lane._state) - env._state).max()))
+            stage_changes += lane._stage != stages[i]
+            stages[i] = lane._stage
+    assert ends >= 1
+    assert worst < 1e-11
+    if scenario in ("psyche", "67p"):
+        assert stage_changes >= 1
+
+
+def lane_trajectory(vector, lane, actions):
+    vector.reset(seed=0)
+    states = []
+    for a in actions:
+        vector.step(a)
+        states.append(np.array(vector.envs[lane]._state))
+    return np.array(states)
+
+
+def test_a_lane_does_not_depend_on_the_other_lanes_bit_for_bit():
+    vector = BatchedVectorEnv(3, scenario="psyche", control_mode="integrated")
+    actions = random_actions(vector.single_action_space.shape, 3, 150)
+    other = actions.copy()
+    other[:, 1:] = random_actions(vector.single_action_space.shape, 3, 150, seed=9)[:, 1:]
+    first = lane_trajectory(vector, 0, actions)
+    second = lane_trajectory(vector, 0, other)
+    assert np.array_equal(first, second)
+    # and the other lanes did differ (the test means something)
+    assert not np.array_equal(
+        lane_trajectory(vector, 1, actions), lane_trajectory(vector, 1, other)
+    )
+
+
+def test_same_seed_same_episodes_bit_for_bit():
+    results = []
+    for _ in range(2):
+        vector = gym.make_vec("SpaceGC/EarthMars-v0", num_envs=2, control_mode="integrated")
+        observations, _ = vector.reset(seed=1)
+        trace = [observations]
+        for a in random_actions(vector.single_action_space.shape, 2, 60, seed=3):
+            observations, rewards, *_ = vector.step(a)
+            trace += [observations, rewards]
+        results.append(trace)
+    assert all(np.array_equal(a, b) for a, b in zip(*results, strict=True))
+
+
+def test_next_step_autoreset_returns_the_reset_observation_with_zero_reward():
+    vector = BatchedVectorEnv(2, scenario="gtoc11", time_of_flight_limit_s=80 * 86400.0)
+    start, _ = vector.reset(seed=0)
+    actions = np.zeros((2, 3))
+    actions[:, 0] = 1.0
+    for _ in range(3):  # 30-day steps: the third one is cut short at the 80-day limit
+        _, _, terminated, truncated, infos = vector.step(actions)
+    assert truncated.all() and not terminated.any()
+    assert set(infos["outcome"]) == {"time_limit"}
+    observations, rewards, terminated, truncated, infos = vector.step(actions)
+    assert np.array_equal(observations, start)
+    assert (rewards == 0).all() and not (terminated | truncated).any()
+
+
+def test_disabled_autoreset_needs_a_masked_reset():
+    vector = BatchedVectorEnv(
+        2,
+        scenario="gtoc11",
+        time_of_flight_limit_s=30 * 86400.0,
+        autoreset_mode=AutoresetMode.DISABLED,
+    )
+    vector.reset(seed=0)
+    actions = np.tile([1.0, 0.0, 0.0], (2, 1))
+    vector.step(actions)
+    with pytest.raises(RuntimeError, match="finished episode"):
+        vector.step(actions)
+    with pytest.raises(ValueError, match="reset_mask"):
+        vector.reset(options={"reset_mask": np.zeros(2, dtype=bool)})
+    vector.reset(options={"reset_mask": np.array([True, True])})
+    vector.step(actions)
+
+
+def test_weights_through_call_update_the_batch_without_recompiling():
+    vector = BatchedVectorEnv(2, scenario="earth_mars", control_mode="integrated")
+    net = vector.envs[0]._control.network
+    weights = net.initial_parameters(seed=42)
+    builds = integrator_build_count()
+    vector.call("set_network_parameters", weights)
+    assert integrator_build_count() == builds
+    fresh = BatchedVectorEnv(
+        2, scenario="earth_mars", control_mode="integrated", network_parameters=weights
+    )
+    for env in (vector, fresh):
+        env.reset(seed=0)
+    for _ in range(20):
+        means = np.array(vector.call("network_action"))
+        assert np.array_equal(means, np.array(fresh.call("network_action")))
+        a, b = vector.step(means), fresh.step(means)
+        assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert np.array_equal(vector.call("network_parameters")[1], weights)
+
+
+def test_bad_actions_get_a_clear_error():
+    vector = BatchedVectorEnv(2, scenario="psyche", control_mode="integrated")
+    vector.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(2, 4\)"):
+        vector.step(np.zeros((3, 4)))
+    bad = np.zeros((2, 4))
+    bad[1, 2] = np.nan
+    with pytest.raises(ValueError, match="not finite"):
+        vector.step(bad)
+    with pytest.raises(ValueError, match="num_envs"):
+        BatchedVectorEnv(0, scenario="psyche")
+
+
+def test_attributes_and_a_lane_stepped_alone():
+    vector = BatchedVectorEnv(2, scenario="psyche")
+    assert vector.get_attr("control_mode") == ("zoh", "zoh")
+    vector.set_attr("marker", [1, 2])
+    assert vector.get_attr("marker") == (1, 2)
+    vector.reset(seed=0)
+    # A sub-environment stepped on its own integrates its lane alone, the others held.
+    scalar = SpacecraftGuidanceEnv("psyche")
+    scalar.reset(seed=0)
+    action = np.array([1.0, 0.0, 0.0, 1.0])
+    vector.envs[0].step(action)
+    scalar.step(action)
+    assert np.array(vector.envs[0]._state) == pytest.approx(scalar._state, abs=1e-13)
+    assert vector.envs[1]._integrator.time == 0.0
