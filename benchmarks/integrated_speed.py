@@ -1,12 +1,24 @@
 """Integrated-policy mode: microseconds per step with the paper's 3x32 network in the equations of
-motion, construction time (cold and with heyoka's caches), and the same rollout with scipy.
+motion, for one environment and for the batched vector env, construction time (cold and with
+heyoka's caches), the same rollout with scipy, and what the default tolerance costs in accuracy.
 
-    python benchmarks/integrated_speed.py [--steps 2000] [--scipy-steps 20] [--non-compact]
+    python benchmarks/integrated_speed.py [--steps 2000] [--vector-steps 400] [--num-envs 8]
+                                          [--scipy-steps 20] [--non-compact] [--envs ID ...]
+
+Actions are PPO-like: the network's mean plus N(0, 0.1) noise, clipped to the box, computed
+outside the timed call. "One env" times ``gymnasium.make(id, control_mode="integrated").step``;
+"batched" times ``gymnasium.make_vec(id, num_envs, control_mode="integrated").step`` and divides
+by ``num_envs`` (microseconds per environment step). Both at the default tolerance (1e-12 in
+integrated mode) and at machine epsilon.
 
 Cold construction compiles into an empty, temporary heyoka disk cache (the user's cache is left
 alone); "cached" is a second construction in a fresh process, which finds the disk cache. The
 scipy version integrates the same closed loop (numpy network, held perturbation) with
 ``solve_ivp(DOP853, rtol=1e-12)`` from the same states, step by step.
+
+"deviation" is the largest relative difference, over one whole episode of the same noisy
+actions, between the states at the default tolerance and at machine epsilon (denominators floored
+at 1e-3 non-dimensional units).
 """
 
 from __future__ import annotations
@@ -21,6 +33,8 @@ import time
 
 import numpy as np
 
+MACHINE_EPSILON = float(np.finfo(float).eps)
+
 CONSTRUCT = """
 import sys, time
 import heyoka as hy
@@ -28,14 +42,26 @@ if sys.argv[2]:
     hy.llvm_state.set_diskcache_path(sys.argv[2])
 import gymnasium as gym, spacegc_envs
 start = time.perf_counter()
-gym.make(sys.argv[1], control_mode="integrated", integrator_compact_mode=sys.argv[3] == "1")
+if int(sys.argv[4]):
+    gym.make_vec(sys.argv[1], num_envs=int(sys.argv[4]), control_mode="integrated",
+                 integrator_compact_mode=sys.argv[3] == "1")
+else:
+    gym.make(sys.argv[1], control_mode="integrated", integrator_compact_mode=sys.argv[3] == "1")
 print(time.perf_counter() - start)
 """
 
 
-def construction_seconds(env_id: str, cache_dir: str, compact: bool) -> float:
+def construction_seconds(env_id: str, cache_dir: str, compact: bool, num_envs: int = 0) -> float:
     out = subprocess.run(
-        [sys.executable, "-c", CONSTRUCT, env_id, cache_dir, "1" if compact else "0"],
+        [
+            sys.executable,
+            "-c",
+            CONSTRUCT,
+            env_id,
+            cache_dir,
+            "1" if compact else "0",
+            str(num_envs),
+        ],
         capture_output=True,
         text=True,
         check=True,
@@ -43,10 +69,12 @@ def construction_seconds(env_id: str, cache_dir: str, compact: bool) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def time_steps(env_id: str, n_steps: int, compact: bool, tolerance: float | None = None) -> float:
-    import gymnasium as gym
+def noisy_network_actions(means: np.ndarray, rng) -> np.ndarray:
+    return np.clip(means + rng.normal(0.0, 0.1, size=means.shape), -1.0, 1.0)
 
-    import spacegc_envs  # noqa: F401
+
+def time_steps(env_id: str, n_steps: int, compact: bool, tolerance: float | None) -> float:
+    import gymnasium as gym
 
     env = gym.make(
         env_id,
@@ -56,11 +84,9 @@ def time_steps(env_id: str, n_steps: int, compact: bool, tolerance: float | None
     )
     rng = np.random.default_rng(0)
     env.reset(seed=0)
-    noise = rng.normal(0.0, 0.1, size=(n_steps, *env.action_space.shape))
     elapsed = 0.0
-    for k in range(n_steps):
-        # PPO-like actions: the network mean plus exploration noise (drawn outside the timing).
-        action = np.clip(env.unwrapped.network_action() + noise[k], -1, 1).astype(np.float32)
+    for _ in range(n_steps):
+        action = noisy_network_actions(env.unwrapped.network_action(), rng).astype(np.float32)
         start = time.perf_counter()
         _, _, terminated, truncated, _ = env.step(action)
         elapsed += time.perf_counter() - start
@@ -69,11 +95,47 @@ def time_steps(env_id: str, n_steps: int, compact: bool, tolerance: float | None
     return elapsed / n_steps * 1e6
 
 
+def time_vector_steps(env_id: str, n_steps: int, num_envs: int, tolerance: float | None) -> float:
+    """Microseconds per environment step in the batched vector env (autoreset included)."""
+    import gymnasium as gym
+
+    vector = gym.make_vec(
+        env_id, num_envs=num_envs, control_mode="integrated", integrator_tolerance=tolerance
+    )
+    rng = np.random.default_rng(0)
+    vector.reset(seed=0)
+    elapsed = 0.0
+    for _ in range(n_steps):
+        actions = noisy_network_actions(np.array(vector.call("network_action")), rng)
+        start = time.perf_counter()
+        vector.step(actions)
+        elapsed += time.perf_counter() - start
+    return elapsed / (n_steps * num_envs) * 1e6
+
+
+def default_tolerance_deviation(env_id: str, max_steps: int = 1000) -> float:
+    import gymnasium as gym
+
+    runs = []
+    for tolerance in (None, MACHINE_EPSILON):
+        env = gym.make(env_id, control_mode="integrated", integrator_tolerance=tolerance)
+        env.reset(seed=0)
+        rng = np.random.default_rng(0)
+        states = []
+        for _ in range(max_steps):
+            env.step(noisy_network_actions(env.unwrapped.network_action(), rng))
+            states.append(np.array(env.unwrapped._state))
+            if env.unwrapped._needs_reset:
+                break
+        runs.append(np.array(states))
+    n = min(len(r) for r in runs)
+    default, eps = runs[0][:n], runs[1][:n]
+    return float(np.max(np.abs(default - eps) / np.maximum(np.abs(eps), 1e-3)))
+
+
 def time_scipy_steps(env_id: str, n_steps: int) -> float:
     import gymnasium as gym
     from scipy.integrate import solve_ivp
-
-    import spacegc_envs  # noqa: F401
 
     env = gym.make(env_id, control_mode="integrated").unwrapped
     net, flat, c = env._control.network, env.network_parameters(), env.constants
@@ -113,40 +175,48 @@ def time_scipy_steps(env_id: str, n_steps: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--vector-steps", type=int, default=400)
+    parser.add_argument("--num-envs", type=int, default=8)
     parser.add_argument("--scipy-steps", type=int, default=20)
     parser.add_argument("--non-compact", action="store_true", help="also time compact_mode=False")
     parser.add_argument("--envs", nargs="*", default=None)
-    parser.add_argument(
-        "--tolerance", type=float, default=None, help="also time this integrator tolerance"
-    )
     args = parser.parse_args()
     import spacegc_envs
 
     env_ids = args.envs or spacegc_envs.env_ids()
+    n = args.num_envs
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} cores; Python {platform.python_version()}\n"
         f"command: python benchmarks/integrated_speed.py {' '.join(sys.argv[1:])}\n"
+        "us/step at the default tolerance (1e-12) and at machine eps; ratio = scipy / batched "
+        "at the default tolerance\n"
     )
-    modes = [True, False] if args.non_compact else [True]
-    tolerance_column = f" us/step at tol {args.tolerance:g} |" if args.tolerance else ""
     print(
-        "| environment | compact | cold build [s] | cached build [s] | us/step | scipy us/step | ratio |"
-        + tolerance_column
+        "| environment | compact | cold build [s] | cached build [s] | "
+        f"cached make_vec({n}) [s] | one env us/step | one env, eps | batched x{n} us/step | "
+        "batched, eps | scipy us/step | ratio | deviation |"
     )
-    print("|---|---|---|---|---|---|---|" + ("---|" if args.tolerance else ""))
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for env_id in env_ids:
         scipy_us = time_scipy_steps(env_id, args.scipy_steps)
-        for compact in modes:
+        deviation = default_tolerance_deviation(env_id)
+        for compact in [True, False] if args.non_compact else [True]:
             with tempfile.TemporaryDirectory() as cache:
                 cold = construction_seconds(env_id, cache, compact)
                 cached = construction_seconds(env_id, cache, compact)
-            ours = time_steps(env_id, args.steps, compact)
-            extra = ""
-            if args.tolerance:
-                extra = f" {time_steps(env_id, args.steps, compact, args.tolerance):.1f} |"
+                construction_seconds(env_id, cache, compact, n)  # compiles the batch integrator
+                cached_vector = construction_seconds(env_id, cache, compact, n)
+            one = time_steps(env_id, args.steps, compact, None)
+            one_eps = time_steps(env_id, args.steps, compact, MACHINE_EPSILON)
+            batched = batched_eps = float("nan")
+            if compact:
+                batched = time_vector_steps(env_id, args.vector_steps, n, None)
+                batched_eps = time_vector_steps(env_id, args.vector_steps, n, MACHINE_EPSILON)
             print(
-                f"| {env_id} | {compact} | {cold:.2f} | {cached:.2f} | {ours:.1f} | "
-                f"{scipy_us:.0f} | {scipy_us / ours:.0f} |" + extra
+                f"| {env_id} | {compact} | {cold:.2f} | {cached:.2f} | {cached_vector:.2f} | "
+                f"{one:.1f} | {one_eps:.1f} | {batched:.1f} | {batched_eps:.1f} | "
+                f"{scipy_us:.0f} | {scipy_us / batched:.0f} | {deviation:.1e} |",
+                flush=True,
             )
 
 

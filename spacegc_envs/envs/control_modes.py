@@ -22,6 +22,7 @@ engine factor to 0; a thrust-execution error adds a relative vector to the thrus
 
 from __future__ import annotations
 
+import functools
 import math
 
 import heyoka as hy
@@ -36,6 +37,8 @@ class ControlMode:
     """Base class: the control expressions and the per-step parameter updates of one mode."""
 
     name: str = ""
+    # The integrator tolerance when the environment is given none (None: heyoka's, machine eps).
+    default_tolerance: float | None = None
 
     def __init__(self, constants: NonDimensionalConstants, fuel_optimal: bool) -> None:
         # Runtime parameters [0, step_parameter_count) change at every step; the others (network
@@ -115,6 +118,13 @@ class IntegratedPolicy(ControlMode):
 
     name = "integrated"
     ACTION_MARGIN = 1e-9
+    # Heyoka's Taylor order follows the tolerance (20 at machine eps, 15 at 1e-12), and with a
+    # network in the right-hand side each order costs thousands of operations. Measured over
+    # whole episodes (benchmarks/integrated_speed.py), 1e-12 is 30-45 % faster per step than
+    # machine eps and its states differ from eps's by at most 8.5e-12 (GTOC11), 1.1e-12
+    # (Earth-Mars), 0 (Psyche: bit for bit) and 3.6e-10 (67P) relative: far below the float32
+    # observations (6e-8) and any physical tolerance (a 67P episode: under a micrometre).
+    default_tolerance = 1e-12
 
     def __init__(self, constants, fuel_optimal, network: GCNet | None, network_parameters) -> None:
         super().__init__(constants, fuel_optimal)
@@ -172,9 +182,9 @@ class IntegratedPolicy(ControlMode):
         """A compiled heyoka function of the network's pre-activations z(x) for ``batch_size``
         states at once, with this mode's parameter layout: call it as
         ``f(states (dimension, batch_size), pars=pars, outputs=z)`` with an integrator's ``pars``."""
-        inputs = state_variables(self.constants.dimension)
-        z = self.network.heyoka_outputs(inputs, self._weights_offset, pre_activation=True)
-        return hy.cfunc(z, inputs, compact_mode=True, batch_size=batch_size)
+        return _pre_activation_cfunc(
+            self.network, self.constants.dimension, self._weights_offset, batch_size
+        )
 
     def apply(self, action, step_duration, pre_activation=None) -> None:
         """Hold the perturbation of ``action``; ``pre_activation`` is z at the current state (a
@@ -199,6 +209,14 @@ class IntegratedPolicy(ControlMode):
             pars[k] = math.atanh(min(max(values[k], -bound), bound)) - z[k]
         pars[n_a] = 1.0 if engine_on else 0.0
         pars[n_a + 1], pars[n_a + 2], pars[n_a + 3] = self.thrust_error
+
+
+@functools.lru_cache(maxsize=32)
+def _pre_activation_cfunc(network: GCNet, dimension: int, offset: int, batch_size: int):
+    # Stateless once compiled, so one per architecture and size serves every environment.
+    inputs = state_variables(dimension)
+    z = network.heyoka_outputs(inputs, offset, pre_activation=True)
+    return hy.cfunc(z, inputs, compact_mode=True, batch_size=batch_size)
 
 
 class Impulsive(ControlMode):

@@ -11,6 +11,7 @@ scenario record; nothing else differs.
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any, ClassVar
 
@@ -30,6 +31,13 @@ from spacegc_envs.targets import scenario_target
 _TIME_LIMIT = int(hy.taylor_outcome.time_limit)
 # Residual slack for position convergence on a sphere event, whose residual equals c_r by design.
 SPHERE_EVENT_SLACK = 1e-9
+# Integrators built in this process, by everything that determines them (scenario, control mode,
+# network architecture, tolerance, compact mode, stage, batch size). Another environment of the
+# same kind gets a copy, in 2-5 ms, instead of building its own: 70-150 ms with a network, even
+# when heyoka's caches spare the compilation (decomposition and code generation remain). This is
+# what makes an 8-lane vector env cheap to construct.
+_INTEGRATOR_TEMPLATES: dict = {}
+_MAX_TEMPLATES = 64
 
 
 class SpacecraftGuidanceEnv(gym.Env):
@@ -41,7 +49,9 @@ class SpacecraftGuidanceEnv(gym.Env):
     integrated mode's :class:`~spacegc_envs.gcnet.GCNet` and its flat weights or torch module;
     default the paper's RL architecture with deterministic initial weights), ``observation_dtype``
     (default float32),
-    ``integrator_tolerance`` (heyoka's ``tol``, default machine epsilon),
+    ``integrator_tolerance`` (heyoka's ``tol``; default machine epsilon, and 1e-12 in integrated
+    mode, where each Taylor order of the network is expensive: see
+    :attr:`~spacegc_envs.envs.control_modes.IntegratedPolicy.DEFAULT_TOLERANCE`),
     ``integrator_compact_mode`` (heyoka's compact mode; default on where a network is in the
     equations, i.e. in integrated mode and in the landings' near-surface stage: it compiles a
     network in ~1 s instead of minutes, for slower steps), and any field of
@@ -96,7 +106,11 @@ class SpacecraftGuidanceEnv(gym.Env):
         # compiled once. A network in the right-hand side is thousands of operations: compact
         # mode compiles it in about a second (non-compact: 90 s cold); see the README.
         integrated = self._control.name == "integrated"
-        self._integrator_tolerance = integrator_tolerance
+        self._integrator_tolerance = (
+            self._control.default_tolerance
+            if integrator_tolerance is None
+            else integrator_tolerance
+        )
         self._stage_compact_modes = [
             (integrated or stage.compact_mode)
             if integrator_compact_mode is None
@@ -254,17 +268,34 @@ class SpacecraftGuidanceEnv(gym.Env):
 
     def _make_stage_integrator(self, stage: int, batch_size: int | None = None, parameters=None):
         """A (batch) integrator of event stage ``stage`` with this environment's options."""
-        throttle, direction = self._control.expressions()
-        return make_integrator(
-            self.constants,
-            throttle=throttle,
-            direction=direction,
-            terminal_events=self.terminal_events.stages[stage].events,
-            tolerance=self._integrator_tolerance,
-            compact_mode=self._stage_compact_modes[stage],
-            batch_size=batch_size,
-            parameters=parameters,
+        key = (
+            self.scenario,
+            self.control_mode,
+            getattr(self._control, "network", None),
+            self._integrator_tolerance,
+            self._stage_compact_modes[stage],
+            stage,
+            batch_size,
         )
+        template = _INTEGRATOR_TEMPLATES.get(key)
+        if template is None:
+            throttle, direction = self._control.expressions()
+            template = make_integrator(
+                self.constants,
+                throttle=throttle,
+                direction=direction,
+                terminal_events=self.terminal_events.stages[stage].events,
+                tolerance=self._integrator_tolerance,
+                compact_mode=self._stage_compact_modes[stage],
+                batch_size=batch_size,
+            )
+            if len(_INTEGRATOR_TEMPLATES) >= _MAX_TEMPLATES:
+                _INTEGRATOR_TEMPLATES.pop(next(iter(_INTEGRATOR_TEMPLATES)))
+            _INTEGRATOR_TEMPLATES[key] = template
+        integrator = copy.deepcopy(template)
+        if parameters is not None:
+            integrator.pars[:] = parameters
+        return integrator
 
     def _use_stage_integrator(self, stage: int, integrator) -> None:
         """Replace stage ``stage``'s integrator (the batched vector env puts a lane of its batch
