@@ -3,6 +3,10 @@
     python baselines/ppo_sb3.py --env SpaceGC/Psyche-v0 --updates 200 --out runs/psyche
     python baselines/ppo_sb3.py --quick            # a few updates, to check the pipeline
 
+Rollouts run on the batched vector env by default (``--vec-env batched``: all ``--n-envs`` lanes
+in one heyoka batch integrator, :mod:`spacegc_envs.wrappers.sb3_vec_env`); ``--vec-env dummy``
+or ``subproc`` use SB3's own vector envs of single environments (needed for Gymnasium wrappers).
+
 The actor is the paper's RL G&CNET (3 x 32 softplus, tanh output) and its mean is integrated
 inside the equations of motion: before every rollout the actor's weights are copied into each
 environment's integrator (``env_method("set_network_parameters", w)``, no recompilation), so the
@@ -30,11 +34,12 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.policies import ActorCriticPolicy
-from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.vec_env import SubprocVecEnv, VecNormalize
 from torch import nn
 
 import spacegc_envs  # noqa: F401  (registration)
 from spacegc_envs.gcnet import GCNet, save_gcnet
+from spacegc_envs.wrappers.sb3_vec_env import batched_sb3_vec_env
 
 
 class GCNetActorCriticPolicy(ActorCriticPolicy):
@@ -74,7 +79,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="SpaceGC/Psyche-v0")
     parser.add_argument("--updates", type=int, default=200)
-    parser.add_argument("--n-envs", type=int, default=2)
+    parser.add_argument("--n-envs", type=int, default=8)
+    parser.add_argument("--vec-env", choices=("batched", "dummy", "subproc"), default="batched")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("runs/ppo_sb3"))
     parser.add_argument("--quick", action="store_true", help="3 small updates")
@@ -91,9 +97,18 @@ def main() -> None:
     n_steps = max(8, episodes_per_update * steps_per_episode // args.n_envs)
     updates = 3 if args.quick else args.updates
 
-    env = make_vec_env(
-        args.env, n_envs=args.n_envs, seed=args.seed, env_kwargs={"control_mode": "integrated"}
-    )
+    if args.vec_env == "batched":
+        env = batched_sb3_vec_env(
+            args.env, n_envs=args.n_envs, seed=args.seed, control_mode="integrated"
+        )
+    else:
+        env = make_vec_env(
+            args.env,
+            n_envs=args.n_envs,
+            seed=args.seed,
+            env_kwargs={"control_mode": "integrated"},
+            vec_env_cls=SubprocVecEnv if args.vec_env == "subproc" else None,
+        )
     env = VecNormalize(env, norm_obs=False, norm_reward=True)
     model = PPO(
         GCNetActorCriticPolicy,

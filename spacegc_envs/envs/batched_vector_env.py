@@ -170,12 +170,30 @@ class BatchedVectorEnv(VectorEnv):
                 )
         infos: dict = {}
         for i in np.flatnonzero(mask):
-            self._observations[i], info = self.envs[i].reset(seed=seeds[i], options=options)
-            infos = self._add_info(infos, info, i)
-            self._autoreset[i] = False
+            infos = self._add_info(infos, self.reset_lane(i, seeds[i], options)[1], i)
         return self._observations.copy(), infos
 
     def step(self, actions):
+        rewards, terminated, truncated, lane_infos, finals = self.step_lanes(actions)
+        infos: dict = {}
+        for i, final_observation, final_info in finals:
+            infos = self._add_info(
+                infos, {"final_obs": final_observation, "final_info": final_info}, i
+            )
+        return (
+            self._observations.copy(),
+            rewards,
+            terminated,
+            truncated,
+            self._merge_infos(infos, lane_infos),
+        )
+
+    def step_lanes(self, actions):
+        """:meth:`step` with per-lane results, for adapters to other vector-env APIs (SB3):
+        ``(rewards, terminated, truncated, lane_infos, finals)``, where ``lane_infos`` are
+        ``(lane, info)`` pairs (the reset info of a lane reset in this call) and ``finals`` are
+        ``(lane, final observation, final info)`` of the episodes that ended and were reset in
+        this call (``SAME_STEP``). The observations are in :attr:`observations`."""
         n, envs, batch = self.num_envs, self.envs, self._batch
         actions = np.asarray(actions, dtype=np.float64)
         expected = (n, *self.single_action_space.shape)
@@ -184,7 +202,7 @@ class BatchedVectorEnv(VectorEnv):
         rewards = np.zeros(n)
         terminated = np.zeros(n, dtype=bool)
         truncated = np.zeros(n, dtype=bool)
-        infos: dict = {}
+        lane_infos: list = []
         z = None
         if self._pre_activation is not None:
             # Valid for the lanes in the batch (stage 0), whose state and weights it holds.
@@ -195,7 +213,7 @@ class BatchedVectorEnv(VectorEnv):
         for i, env in enumerate(envs):
             if self.autoreset_mode is AutoresetMode.NEXT_STEP and self._autoreset[i]:
                 self._observations[i], info = env.reset()
-                infos = self._add_info(infos, info, i)
+                lane_infos.append((i, info))
                 continue
             if env._stage == 0:
                 starts[i] = env._begin_step(actions[i], None if z is None else z[i])
@@ -214,22 +232,27 @@ class BatchedVectorEnv(VectorEnv):
             outcome = int(envs[i]._integrator.propagate_until(starts[i][1])[0])
             results.append((i, envs[i]._finish_step(starts[i], outcome)))
 
-        lane_infos = []
+        finals = []
         for i, (observation, reward, term, trunc, info) in results:
             self._observations[i], rewards[i] = observation, reward
             terminated[i], truncated[i] = term, trunc
             if (term or trunc) and self.autoreset_mode is AutoresetMode.SAME_STEP:
-                infos = self._add_info(infos, {"final_obs": observation, "final_info": info}, i)
+                finals.append((i, observation, info))
                 self._observations[i], info = envs[i].reset()
             lane_infos.append((i, info))
         self._autoreset = terminated | truncated
-        return (
-            self._observations.copy(),
-            rewards,
-            terminated,
-            truncated,
-            self._merge_infos(infos, lane_infos),
-        )
+        return rewards, terminated, truncated, lane_infos, finals
+
+    @property
+    def observations(self) -> np.ndarray:
+        """The lanes' current observations (a view: copy it to keep it)."""
+        return self._observations
+
+    def reset_lane(self, lane: int, seed: int | None = None, options: dict | None = None):
+        """Reset one lane; its ``(observation, info)``."""
+        self._observations[lane], info = self.envs[lane].reset(seed=seed, options=options)
+        self._autoreset[lane] = False
+        return self._observations[lane].copy(), info
 
     def _merge_infos(self, infos: dict, lane_infos: list) -> dict:
         """Gymnasium's vector ``info`` layout (arrays and ``_key`` masks) from per-lane infos,
