@@ -16,6 +16,9 @@ alone); "cached" is a second construction in a fresh process, which finds the di
 scipy version integrates the same closed loop (numpy network, held perturbation) with
 ``solve_ivp(DOP853, rtol=1e-12)`` from the same states, step by step.
 
+"scipy xN" integrates the N lanes as one stacked system (one numpy network call per right-hand
+side for all lanes, a common step size), the fair reference for the batched env.
+
 "deviation" is the largest relative difference, over one whole episode of the same noisy
 actions, between the states at the default tolerance and at machine epsilon (denominators floored
 at 1e-3 non-dimensional units).
@@ -133,43 +136,59 @@ def default_tolerance_deviation(env_id: str, max_steps: int = 1000) -> float:
     return float(np.max(np.abs(default - eps) / np.maximum(np.abs(eps), 1e-3)))
 
 
-def time_scipy_steps(env_id: str, n_steps: int) -> float:
-    import gymnasium as gym
-    from scipy.integrate import solve_ivp
-
-    env = gym.make(env_id, control_mode="integrated").unwrapped
+def numpy_closed_loop(env):
+    """The closed loop with the held perturbation, numpy network, for states of shape (N, n)."""
     net, flat, c = env._control.network, env.network_parameters(), env.constants
     layers = net.unflatten(flat)
     fuel = env._fuel_optimal
     n = c.dimension
 
-    def rhs(t, s, delta):
-        z = net.numpy_forward_layers(s[:n], layers, pre_activation=True)
-        out = np.tanh(z + delta)
-        throttle = (out[0] + 1) / 2 if fuel else 1.0
-        direction = out[1:] if fuel else out
-        direction = direction / np.linalg.norm(direction)
-        r, v = s[:3], s[3:6]
-        mass = s[6] if fuel else 1.0
-        a = -r / (r @ r) ** 1.5 + c.thrust_acceleration * throttle / mass * direction
-        a[0] += 2 * c.omega * v[1] + c.omega**2 * r[0]
-        a[1] += -2 * c.omega * v[0] + c.omega**2 * r[1]
-        out = np.concatenate([v, a])
-        return out if not fuel else np.append(out, -c.mass_flow * throttle)
+    def rhs(t, y, delta):
+        s = y.reshape(-1, n)
+        out = np.tanh(net.numpy_forward_layers(s, layers, pre_activation=True) + delta)
+        throttle = (out[:, :1] + 1) / 2 if fuel else 1.0
+        direction = out[:, 1:] if fuel else out
+        direction = direction / np.linalg.norm(direction, axis=1, keepdims=True)
+        r, v = s[:, :3], s[:, 3:6]
+        mass = s[:, 6:7] if fuel else 1.0
+        radius = np.linalg.norm(r, axis=1, keepdims=True)
+        a = -r / radius**3 + c.thrust_acceleration * throttle / mass * direction
+        a[:, 0] += 2 * c.omega * v[:, 1] + c.omega**2 * r[:, 0]
+        a[:, 1] += -2 * c.omega * v[:, 0] + c.omega**2 * r[:, 1]
+        parts = [v, a] if not fuel else [v, a, -c.mass_flow * throttle]
+        return np.concatenate(parts, axis=1).ravel()
 
-    env.reset(seed=0)
+    return rhs
+
+
+def time_scipy_steps(env_id: str, n_steps: int, num_envs: int = 1) -> float:
+    """Microseconds per environment step with scipy; ``num_envs`` > 1 integrates that many
+    lanes of the batched vector env as one stacked system (one numpy network call per
+    right-hand side for all lanes), the fair reference for the batched env."""
+    import gymnasium as gym
+    from scipy.integrate import solve_ivp
+
+    vector = gym.make_vec(env_id, num_envs=num_envs, control_mode="integrated")
+    first = vector.envs[0]
+    rhs = numpy_closed_loop(first)
+    vector.reset(seed=0)
     elapsed = 0.0
     for _ in range(n_steps):
-        state, t0 = env._state.copy(), env._integrator.time
-        t1 = min(t0 + env._step_interval, env._time_limit)
-        delta = np.zeros(env._action_dim)
+        states = np.array([env._state for env in vector.envs])
+        delta = np.zeros((num_envs, first._action_dim))
         start = time.perf_counter()
-        solve_ivp(rhs, (t0, t1), state, method="DOP853", rtol=1e-12, atol=1e-14, args=(delta,))
+        solve_ivp(
+            rhs,
+            (0.0, first._step_interval),
+            states.ravel(),
+            method="DOP853",
+            rtol=1e-12,
+            atol=1e-14,
+            args=(delta,),
+        )
         elapsed += time.perf_counter() - start
-        _, _, terminated, truncated, _ = env.step(env.network_action())
-        if terminated or truncated:
-            env.reset()
-    return elapsed / n_steps * 1e6
+        vector.step(np.array(vector.call("network_action")))
+    return elapsed / (n_steps * num_envs) * 1e6
 
 
 def main() -> None:
@@ -188,17 +207,19 @@ def main() -> None:
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} cores; Python {platform.python_version()}\n"
         f"command: python benchmarks/integrated_speed.py {' '.join(sys.argv[1:])}\n"
-        "us/step at the default tolerance (1e-12) and at machine eps; ratio = scipy / batched "
-        "at the default tolerance\n"
+        "us/step at the default tolerance (1e-12) and at machine eps; ratios: scipy (one env or "
+        "stacked lanes) over ours at the default tolerance\n"
     )
     print(
         "| environment | compact | cold build [s] | cached build [s] | "
         f"cached make_vec({n}) [s] | one env us/step | one env, eps | batched x{n} us/step | "
-        "batched, eps | scipy us/step | ratio | deviation |"
+        f"batched, eps | scipy us/step | scipy x{n} us/step | ratio one env | ratio batched | "
+        "ratio batched / scipy batched | deviation |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for env_id in env_ids:
         scipy_us = time_scipy_steps(env_id, args.scipy_steps)
+        scipy_batched_us = time_scipy_steps(env_id, args.scipy_steps, n)
         deviation = default_tolerance_deviation(env_id)
         for compact in [True, False] if args.non_compact else [True]:
             with tempfile.TemporaryDirectory() as cache:
@@ -215,7 +236,8 @@ def main() -> None:
             print(
                 f"| {env_id} | {compact} | {cold:.2f} | {cached:.2f} | {cached_vector:.2f} | "
                 f"{one:.1f} | {one_eps:.1f} | {batched:.1f} | {batched_eps:.1f} | "
-                f"{scipy_us:.0f} | {scipy_us / batched:.0f} | {deviation:.1e} |",
+                f"{scipy_us:.0f} | {scipy_batched_us:.0f} | {scipy_us / one:.1f} | "
+                f"{scipy_us / batched:.1f} | {scipy_batched_us / batched:.1f} | {deviation:.1e} |",
                 flush=True,
             )
 

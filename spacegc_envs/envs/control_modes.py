@@ -162,6 +162,8 @@ class IntegratedPolicy(ControlMode):
 
     def bind(self, integrator) -> None:
         super().bind(integrator)
+        self._z_function = self.pre_activation_function(1)
+        self._z_buffer = np.empty(self.action_dim)
         self.set_network_parameters(self._initial_weights)
 
     def set_network_parameters(self, flat) -> None:
@@ -191,9 +193,13 @@ class IntegratedPolicy(ControlMode):
         list) when the caller has already computed it (the batched vector env), else computed here."""
         n_a = self.action_dim
         if pre_activation is None:
-            z = self.network.numpy_forward_layers(
-                self.state[: self.constants.dimension], self._layers, pre_activation=True
-            ).tolist()
+            # The compiled function (5 us) rather than numpy (8 us): the step's fixed cost.
+            self._z_function(
+                np.ascontiguousarray(self.state),
+                pars=np.ascontiguousarray(self.pars),
+                outputs=self._z_buffer,
+            )
+            z = self._z_buffer.tolist()
         else:
             z = pre_activation
         values = control.checked_action_values(action)
