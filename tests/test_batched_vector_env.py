@@ -205,3 +205,24 @@ def test_attributes_and_a_lane_stepped_alone():
     scalar.step(action)
     assert np.array(vector.envs[0]._state) == pytest.approx(scalar._state, abs=1e-13)
     assert vector.envs[1]._integrator.time == 0.0
+
+
+def test_torchrl_wraps_the_batched_env_and_resets_finished_lanes():
+    pytest.importorskip("torchrl")
+    from torchrl.envs import GymWrapper
+
+    vector = gym.make_vec(
+        "SpaceGC/GTOC11-v0",
+        num_envs=3,
+        control_mode="integrated",
+        time_of_flight_limit_s=100 * 86400.0,
+        autoreset_mode=AutoresetMode.DISABLED,
+    )
+    env = GymWrapper(vector)
+    assert tuple(env.batch_size) == (3,)
+    env.set_seed(0)
+    rollout = env.rollout(12, break_when_any_done=False)
+    done = rollout["next", "done"].squeeze(-1)
+    # 100 days in 30-day steps: every lane ends at its 4th step, is reset, and ends again.
+    assert done.sum(dim=1).tolist() == [3, 3, 3]
+    assert np.isfinite(rollout["next", "reward"].numpy()).all()
