@@ -136,14 +136,28 @@ def default_tolerance_deviation(env_id: str, max_steps: int = 1000) -> float:
     return float(np.max(np.abs(default - eps) / np.maximum(np.abs(eps), 1e-3)))
 
 
-def numpy_closed_loop(env):
-    """The closed loop with the held perturbation, numpy network, for states of shape (N, n)."""
+def numpy_closed_loop(env, lanes: int):
+    """The closed loop with the held perturbation and a numpy network: for one state (written
+    for 1-D arrays, the fastest numpy form) or for ``lanes`` stacked states of shape (N, n)."""
     net, flat, c = env._control.network, env.network_parameters(), env.constants
     layers = net.unflatten(flat)
     fuel = env._fuel_optimal
     n = c.dimension
 
-    def rhs(t, y, delta):
+    def rhs_one(t, s, delta):
+        out = np.tanh(net.numpy_forward_layers(s, layers, pre_activation=True) + delta[0])
+        throttle = (out[0] + 1) / 2 if fuel else 1.0
+        direction = out[1:] if fuel else out
+        direction = direction / np.linalg.norm(direction)
+        r, v = s[:3], s[3:6]
+        mass = s[6] if fuel else 1.0
+        a = -r / (r @ r) ** 1.5 + c.thrust_acceleration * throttle / mass * direction
+        a[0] += 2 * c.omega * v[1] + c.omega**2 * r[0]
+        a[1] += -2 * c.omega * v[0] + c.omega**2 * r[1]
+        out = np.concatenate([v, a])
+        return out if not fuel else np.append(out, -c.mass_flow * throttle)
+
+    def rhs_stacked(t, y, delta):
         s = y.reshape(-1, n)
         out = np.tanh(net.numpy_forward_layers(s, layers, pre_activation=True) + delta)
         throttle = (out[:, :1] + 1) / 2 if fuel else 1.0
@@ -158,7 +172,7 @@ def numpy_closed_loop(env):
         parts = [v, a] if not fuel else [v, a, -c.mass_flow * throttle]
         return np.concatenate(parts, axis=1).ravel()
 
-    return rhs
+    return rhs_one if lanes == 1 else rhs_stacked
 
 
 def time_scipy_steps(env_id: str, n_steps: int, num_envs: int = 1) -> float:
@@ -170,7 +184,7 @@ def time_scipy_steps(env_id: str, n_steps: int, num_envs: int = 1) -> float:
 
     vector = gym.make_vec(env_id, num_envs=num_envs, control_mode="integrated")
     first = vector.envs[0]
-    rhs = numpy_closed_loop(first)
+    rhs = numpy_closed_loop(first, num_envs)
     vector.reset(seed=0)
     elapsed = 0.0
     for _ in range(n_steps):
