@@ -120,8 +120,8 @@ class IntegratedPolicy(ControlMode):
     ACTION_MARGIN = 1e-9
     # Heyoka's Taylor order follows the tolerance (20 at machine eps, 15 at 1e-12), and with a
     # network in the right-hand side each order costs thousands of operations. Measured over
-    # whole episodes (benchmarks/integrated_speed.py), 1e-12 is 30-45 % faster per step than
-    # machine eps and its states differ from eps's by at most 8.5e-12 (GTOC11), 1.1e-12
+    # whole episodes (benchmarks/integrated_speed.py), 1e-12 takes 24-43 % less time per step than
+    # machine eps and its states differ from eps's by at most 7.6e-12 (GTOC11), 1.1e-12
     # (Earth-Mars), 0 (Psyche: bit for bit) and 3.6e-10 (67P) relative: far below the float32
     # observations (6e-8) and any physical tolerance (a 67P episode: under a micrometre).
     default_tolerance = 1e-12
