@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,3 +39,20 @@ def test_ci_runs_exactly_the_readme_test_command():
 def test_public_meshes_are_not_in_the_repository():
     shipped = {p.name for p in (ROOT / "meshes").iterdir()}
     assert not any(name.endswith((".obj", ".ply", ".stl")) for name in shipped), shipped
+
+
+EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
+
+
+def test_there_are_examples():
+    assert len(EXAMPLES) >= 4
+
+
+@pytest.mark.parametrize("example", EXAMPLES, ids=lambda p: p.name)
+def test_example_runs(example, tmp_path):
+    """Every example runs to completion (in a scratch directory, for the files it writes)."""
+    result = subprocess.run(
+        [sys.executable, str(example)], cwd=tmp_path, capture_output=True, text=True, timeout=300
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.strip()
