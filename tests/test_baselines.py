@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import itertools
 from pathlib import Path
 
 import gymnasium as gym
@@ -46,3 +47,45 @@ def test_sb3_actor_mean_is_the_integrated_network():
     callback.init_callback(model)
     callback.on_rollout_start()
     np.testing.assert_array_equal(env.env_method("network_parameters")[0], flat)
+
+
+TORCHRL_BASELINE = Path(__file__).resolve().parents[1] / "baselines" / "ppo_torchrl.py"
+
+
+def load_torchrl_baseline():
+    pytest.importorskip("torchrl")
+    spec = importlib.util.spec_from_file_location("ppo_torchrl", TORCHRL_BASELINE)
+    baseline = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(baseline)
+    return baseline
+
+
+def test_torchrl_actor_mean_is_the_integrated_network():
+    baseline = load_torchrl_baseline()
+    env = baseline.make_env("SpaceGC/EarthMars-v0", n_envs=2, seed=0)
+    _, mean_network, actor, _ = baseline.make_agent(7, 4, env.action_spec)
+    vector = baseline.vector_env_of(env)
+    vector.call("set_network_parameters", baseline.flat_parameters(mean_network))
+    td = env.reset()
+    with torch.no_grad():
+        loc = actor(td)["loc"].numpy()
+    # The actor's mean (float32 torch) is the network the lanes integrate (float64 heyoka).
+    np.testing.assert_allclose(loc, np.array(vector.call("network_action")), atol=1e-6)
+    rollout = env.rollout(5, actor, break_when_any_done=False)
+    assert rollout["action"].shape == (2, 5, 4)
+    assert np.isfinite(rollout["next", "reward"].numpy()).all()
+
+
+def test_torchrl_training_syncs_every_batch_into_the_batched_env():
+    baseline = load_torchrl_baseline()
+    network, mean_network, env, synced, _, _ = baseline.train(
+        "SpaceGC/GTOC11-v0", iterations=3, n_envs=2, seed=0, episodes_per_batch=1
+    )
+    # One sync before each of the 3 batches and one at the end; the weights changed in between,
+    # and the lanes now hold the trained network.
+    assert len(synced) == 4
+    assert all(not np.array_equal(a, b) for a, b in itertools.pairwise(synced))
+    final = baseline.flat_parameters(mean_network)
+    for lane_weights in baseline.vector_env_of(env).call("network_parameters"):
+        np.testing.assert_array_equal(lane_weights, final)
+    assert network == GCNet.for_rl(6, 3)
