@@ -9,7 +9,10 @@ Actions are PPO-like: the network's mean plus N(0, 0.1) noise, clipped to the bo
 outside the timed call. "One env" times ``gymnasium.make(id, control_mode="integrated").step``;
 "batched" times ``gymnasium.make_vec(id, num_envs, control_mode="integrated").step`` and divides
 by ``num_envs`` (microseconds per environment step). Both at the default tolerance (1e-12 in
-integrated mode) and at machine epsilon.
+integrated mode) and at machine epsilon; each figure is the median of 5 blocks of steps.
+``--non-compact`` adds rows for ``integrator_compact_mode=False`` at the default tolerance (its
+cold builds compile for about 30 s each; machine epsilon, order 20, would take 98 s each and is
+not timed).
 
 Cold construction compiles into an empty, temporary heyoka disk cache (the user's cache is left
 alone); "cached" is a second construction in a fresh process, which finds the disk cache. The
@@ -76,6 +79,18 @@ def noisy_network_actions(means: np.ndarray, rng) -> np.ndarray:
     return np.clip(means + rng.normal(0.0, 0.1, size=means.shape), -1.0, 1.0)
 
 
+BLOCKS = 5
+
+
+def median_of_blocks(step, n_steps: int) -> float:
+    """The median over ``BLOCKS`` blocks of the mean seconds per call of ``step()`` (which
+    returns the seconds it timed): robust to a transient load on a shared machine."""
+    per_block = max(1, n_steps // BLOCKS)
+    return float(
+        np.median([sum(step() for _ in range(per_block)) / per_block for _ in range(BLOCKS)])
+    )
+
+
 def time_steps(env_id: str, n_steps: int, compact: bool, tolerance: float | None) -> float:
     import gymnasium as gym
 
@@ -87,33 +102,42 @@ def time_steps(env_id: str, n_steps: int, compact: bool, tolerance: float | None
     )
     rng = np.random.default_rng(0)
     env.reset(seed=0)
-    elapsed = 0.0
-    for _ in range(n_steps):
+
+    def step() -> float:
         action = noisy_network_actions(env.unwrapped.network_action(), rng).astype(np.float32)
         start = time.perf_counter()
         _, _, terminated, truncated, _ = env.step(action)
-        elapsed += time.perf_counter() - start
+        elapsed = time.perf_counter() - start
         if terminated or truncated:
             env.reset()
-    return elapsed / n_steps * 1e6
+        return elapsed
+
+    return median_of_blocks(step, n_steps) * 1e6
 
 
-def time_vector_steps(env_id: str, n_steps: int, num_envs: int, tolerance: float | None) -> float:
+def time_vector_steps(
+    env_id: str, n_steps: int, num_envs: int, compact: bool, tolerance: float | None
+) -> float:
     """Microseconds per environment step in the batched vector env (autoreset included)."""
     import gymnasium as gym
 
     vector = gym.make_vec(
-        env_id, num_envs=num_envs, control_mode="integrated", integrator_tolerance=tolerance
+        env_id,
+        num_envs=num_envs,
+        control_mode="integrated",
+        integrator_compact_mode=compact,
+        integrator_tolerance=tolerance,
     )
     rng = np.random.default_rng(0)
     vector.reset(seed=0)
-    elapsed = 0.0
-    for _ in range(n_steps):
+
+    def step() -> float:
         actions = noisy_network_actions(np.array(vector.call("network_action")), rng)
         start = time.perf_counter()
         vector.step(actions)
-        elapsed += time.perf_counter() - start
-    return elapsed / (n_steps * num_envs) * 1e6
+        return time.perf_counter() - start
+
+    return median_of_blocks(step, n_steps) / num_envs * 1e6
 
 
 def default_tolerance_deviation(env_id: str, max_steps: int = 1000) -> float:
@@ -242,11 +266,14 @@ def main() -> None:
                 construction_seconds(env_id, cache, compact, n)  # compiles the batch integrator
                 cached_vector = construction_seconds(env_id, cache, compact, n)
             one = time_steps(env_id, args.steps, compact, None)
-            one_eps = time_steps(env_id, args.steps, compact, MACHINE_EPSILON)
-            batched = batched_eps = float("nan")
+            batched = time_vector_steps(env_id, args.vector_steps, n, compact, None)
+            # Not timed non-compact: each would compile for ~98 s first (order 20).
+            one_eps = batched_eps = float("nan")
             if compact:
-                batched = time_vector_steps(env_id, args.vector_steps, n, None)
-                batched_eps = time_vector_steps(env_id, args.vector_steps, n, MACHINE_EPSILON)
+                one_eps = time_steps(env_id, args.steps, compact, MACHINE_EPSILON)
+                batched_eps = time_vector_steps(
+                    env_id, args.vector_steps, n, compact, MACHINE_EPSILON
+                )
             print(
                 f"| {env_id} | {compact} | {cold:.2f} | {cached:.2f} | {cached_vector:.2f} | "
                 f"{one:.1f} | {one_eps:.1f} | {batched:.1f} | {batched_eps:.1f} | "

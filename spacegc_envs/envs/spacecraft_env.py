@@ -52,9 +52,10 @@ class SpacecraftGuidanceEnv(gym.Env):
     ``integrator_tolerance`` (heyoka's ``tol``; default machine epsilon, and 1e-12 in integrated
     mode, where each Taylor order of the network is expensive: see
     :attr:`~spacegc_envs.envs.control_modes.IntegratedPolicy.DEFAULT_TOLERANCE`),
-    ``integrator_compact_mode`` (heyoka's compact mode; default on where a network is in the
-    equations, i.e. in integrated mode and in the landings' near-surface stage: it compiles a
-    network in ~1 s instead of minutes, for slower steps), and any field of
+    ``integrator_compact_mode`` (heyoka's compact mode for the control; default on in integrated
+    mode, where it compiles the network in ~1 s; ``False`` there compiles for ~30 s once per
+    machine, kept in heyoka's disk cache, for steps about twice as fast; the landings'
+    near-surface stage, with its surface-network event, is always compact), and any field of
     :class:`Scenario` as a keyword (``thrust_newton=...``, ``action_interval_s=...``,
     ``time_of_flight_limit_s=...``, ...), validated when the environment is made.
     """
@@ -111,11 +112,14 @@ class SpacecraftGuidanceEnv(gym.Env):
             if integrator_tolerance is None
             else integrator_tolerance
         )
+        # The option decides for the control (a network in the right-hand side or not); a stage
+        # with a network event (the landings' near-surface stage) is always compact: non-compact,
+        # its surface network would compile for hours.
+        compact_control = (
+            integrated if integrator_compact_mode is None else bool(integrator_compact_mode)
+        )
         self._stage_compact_modes = [
-            (integrated or stage.compact_mode)
-            if integrator_compact_mode is None
-            else bool(integrator_compact_mode)
-            for stage in self.terminal_events.stages
+            stage.compact_mode or compact_control for stage in self.terminal_events.stages
         ]
         self._integrators = [
             self._make_stage_integrator(stage) for stage in range(len(self.terminal_events.stages))
