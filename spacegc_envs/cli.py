@@ -19,6 +19,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "Monte Carlo evaluation of a policy (paper's tables)",
     ),
     "generate": ("spacegc_envs.expert.generate_cli", "generate optimal examples (BGOE) for BC"),
+    "compile": (
+        "spacegc_envs.envs.compile_cli",
+        "build integrators ahead of time, into heyoka's disk cache",
+    ),
 }
 
 

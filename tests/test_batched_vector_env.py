@@ -226,3 +226,15 @@ def test_torchrl_wraps_the_batched_env_and_resets_finished_lanes():
     # 100 days in 30-day steps: every lane ends at its 4th step, is reset, and ends again.
     assert done.sum(dim=1).tolist() == [3, 3, 3]
     assert np.isfinite(rollout["next", "reward"].numpy()).all()
+
+
+def test_compile_command_builds_ahead_of_time(capsys):
+    from spacegc_envs.cli import main as cli_main
+
+    code = cli_main(
+        ["compile", "--env", "SpaceGC/GTOC11-v0", "--control-mode", "zoh", "--num-envs", "2"]
+    )
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "SpaceGC/GTOC11-v0: environment built" in out
+    assert "batched vector env of 2 built" in out and "heyoka disk cache" in out
