@@ -1,33 +1,35 @@
 """Many environments in the SIMD lanes of one heyoka batch integrator: the batched vector env.
 
-``gymnasium.make_vec("SpaceGC/Psyche-v0", num_envs=8, vectorization_mode="vector_entry_point",
-control_mode="integrated")`` gives a :class:`BatchedVectorEnv`: ``num_envs`` ordinary
-environments (``envs[i]``, which keep all of the episode logic: actions, rewards, events,
-``info``, actuator errors, reset options, network weights) whose integrations are done together
-in one ``heyoka.taylor_adaptive_batch``. Heyoka's batch mode evaluates the Taylor recursion of
-all lanes with the same vector instructions, which is where the cost of the integrated policy
-lies: a 3x32 network costs ~83 us per order-20 Taylor step alone and ~34 us per lane in a batch
-of 4 (this machine, see the README).
+``gymnasium.make_vec("SpaceGC/Psyche-v0", num_envs=8, control_mode="integrated")`` gives a
+:class:`BatchedVectorEnv` (the ids' ``vector_entry_point``): ``num_envs`` ordinary environments
+(``envs[i]``, which keep all of the episode logic: actions, rewards, events, ``info``, actuator
+errors, reset options, network weights) whose integrations run together in one
+``heyoka.taylor_adaptive_batch``. Heyoka's batch mode evaluates the Taylor recursion of all lanes
+with the same vector instructions, which is where the cost of the integrated policy lies: the
+3x32 network's order-15 Taylor step costs ~56 us alone and ~25 us per lane in a batch of 8 (this
+machine, compact mode; see the README).
 
-How a step runs (each lane is independent: its result does not depend on the other lanes'
-actions or states, bit for bit, which the tests check):
+Each sub-environment's far-stage integrator (all of a rendezvous, the landings' stage outside the
+bounding sphere) is replaced by a :class:`BatchLane`, whose state and parameters are views of one
+column of the batch integrator, so the environment's own code reads and writes the batch directly
+and nothing is copied per step. A step:
 
 1. each sub-environment validates its action and sets its control up (``_begin_step``); in
    integrated mode the network's pre-activations at all lanes' states come from one batched
-   compiled function, with the same weights as the integrator;
-2. lanes in event stage 0 (all of a rendezvous, the far stage of a landing) copy state,
-   time and per-step parameters into their lane, and the batch integrator propagates them to
-   their own step ends; a terminal event in one lane stops the others at the end of their
-   current Taylor step, and they resume with the next call, so their step sequence is unchanged;
-3. each lane's state goes back to its sub-environment, which finishes the step
-   (``_finish_step``): a stage hand-over (reaching a landing's near-surface sphere) continues in
-   the sub-environment's own scalar integrator, as do lanes that start the step near the surface.
+   compiled function that reads the batch integrator's own weights;
+2. the batch integrator propagates the lanes in the far stage to their own step ends (the other
+   lanes held where they are); a terminal event in one lane stops the others at the end of their
+   current Taylor step and they resume with the next call, so their step sequence, and their
+   result bit for bit, does not depend on the other lanes (tested);
+3. each sub-environment finishes its step (``_finish_step``): a hand-over to a landing's
+   near-surface stage continues in that environment's own scalar integrator, as do the lanes that
+   start the step near the surface.
 
-Results equal those of a ``SyncVectorEnv`` of the same environments to rounding (batch and scalar
-integrators differ by ~1e-14 relative, from vectorised elementary functions), with the same
-outcomes. Uncertainty wrappers (``spacegc_envs.wrappers``) wrap single environments: use them
-with ``vectorization_mode="sync"`` or ``"async"``; here actuator errors and initial conditions
-are reachable through ``call("set_actuator_error", ...)`` and ``reset(options=...)``.
+Results equal those of scalar environments to rounding (batch and scalar integrators differ by
+~1e-14 relative, from vectorised elementary functions), with the same outcomes. Uncertainty
+wrappers (``spacegc_envs.wrappers``) wrap single environments: use them with
+``vectorization_mode="sync"`` or ``"async"``; here actuator errors and initial conditions are
+reachable through ``call("set_actuator_error", ...)`` and ``reset(options=...)``.
 """
 
 from __future__ import annotations
@@ -119,7 +121,7 @@ class BatchedVectorEnv(VectorEnv):
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
         self.autoreset_mode = AutoresetMode(autoreset_mode)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
-        # Identical integrators: heyoka's in-memory cache compiles the first one only.
+        # Environments of one kind copy one built integrator (see spacecraft_env's templates).
         self.envs = [self.env_class(**env_kwargs) for _ in range(num_envs)]
         first = self.envs[0]
         self.num_envs = num_envs
