@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -106,6 +107,19 @@ class Scenario:
     lambert_alpha_grid: tuple[float, ...] = field(default=(0.05, 0.1, 0.2))
 
     def __post_init__(self) -> None:
+        # Vectors given as lists or arrays become tuples of floats: the record stays immutable
+        # and hashable (environments key their compiled integrators on it).
+        for name in _SEQUENCE_FIELDS:
+            value = getattr(self, name)
+            if (
+                not isinstance(value, tuple)
+                and isinstance(value, Iterable)
+                and not isinstance(value, str)
+            ):
+                try:
+                    object.__setattr__(self, name, tuple(float(c) for c in value))
+                except (TypeError, ValueError):
+                    pass  # left as given, for _validate to name
         _validate(self)
 
     @property
@@ -141,6 +155,15 @@ class Scenario:
                 f"valid options are {sorted(names - {'name', 'title'})}"
             )
         return dataclasses.replace(self, **changes)
+
+
+_SEQUENCE_FIELDS = (
+    "initial_position_m",
+    "initial_velocity_m_s",
+    "target_position_m",
+    "target_velocity_m_s",
+    "lambert_alpha_grid",
+)
 
 
 def _validate(s: Scenario) -> None:

@@ -265,3 +265,13 @@ def test_render_returns_an_rgb_image(env_id):
     image = env.render()
     assert image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8
     assert image.std() > 0  # something was drawn
+
+
+@pytest.mark.parametrize("vector", [[1.8e5, 0.0, 0.0], np.array([1.8e5, 0.0, 0.0], np.float32)])
+def test_scenario_vectors_given_as_lists_or_arrays(vector):
+    env = gym.make("SpaceGC/Psyche-v0", initial_position_m=vector)
+    scenario = env.unwrapped.scenario
+    assert scenario.initial_position_m == (1.8e5, 0.0, 0.0)
+    hash(scenario)  # an immutable record: environments key their integrators on it
+    observation, _ = env.reset(seed=0)
+    assert observation[0] == pytest.approx(1.8)
