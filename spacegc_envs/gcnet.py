@@ -48,6 +48,9 @@ class GCNet:
     sine_frequency: float = 30.0
 
     def __post_init__(self) -> None:
+        if isinstance(self.hidden_sizes, list):
+            # A tuple keeps the definition hashable (environments key compiled integrators on it).
+            object.__setattr__(self, "hidden_sizes", tuple(self.hidden_sizes))
         for name in ("n_inputs", "n_outputs"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
 import heyoka as hy
 import numpy as np
 import pytest
 
+import spacegc_envs  # noqa: F401
 from spacegc_envs.gcnet import GCNet, flat_parameters
 
 torch = pytest.importorskip("torch")
@@ -90,3 +92,11 @@ def test_saved_network_round_trips_and_bad_files_get_clear_errors(tmp_path):
     np.savez(other, format=np.array("something else"))
     with pytest.raises(ValueError, match="not a 'spacegc-envs gcnet' file"):
         load_gcnet(other)
+
+
+def test_hidden_sizes_given_as_a_list_keep_the_definition_hashable():
+    net = GCNet(7, 4, [16, 16])
+    assert net.hidden_sizes == (16, 16) and hash(net) == hash(GCNet(7, 4, (16, 16)))
+    env = gym.make("SpaceGC/EarthMars-v0", control_mode="integrated", network=net)
+    env.reset(seed=0)
+    env.step(env.unwrapped.network_action())
