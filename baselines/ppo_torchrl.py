@@ -126,7 +126,7 @@ def train(env_id: str, iterations: int, n_envs: int, seed: int, episodes_per_bat
     """Train; ``(network, mean_network, env, weights_synced_per_batch, seconds, returns)``."""
     torch.manual_seed(seed)
     env = make_env(env_id, n_envs, seed)
-    scenario = vector_env_of(env).envs[0].scenario
+    scenario = vector_env_of(env).envs[0].unwrapped.scenario
     n_inputs = env.observation_spec["observation"].shape[-1]
     n_actions = env.action_spec.shape[-1]
     network, mean_network, actor, critic = make_agent(n_inputs, n_actions, env.action_spec)

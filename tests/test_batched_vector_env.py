@@ -12,6 +12,7 @@ from spacegc_envs.dynamics import integrator_build_count
 from spacegc_envs.envs import SpacecraftGuidanceEnv
 from spacegc_envs.envs.batched_vector_env import BatchedVectorEnv
 from spacegc_envs.guidance import ZemZevGuidance
+from spacegc_envs.wrappers import RedistributionRecorder, ThrustExecutionError, wrap_uncertainty
 
 FINAL_KEYS = ("position_error_m", "velocity_error_m_s", "mass_kg", "time_of_flight_s")
 
@@ -238,3 +239,80 @@ def test_compile_command_builds_ahead_of_time(capsys):
     assert code == 0
     assert "SpaceGC/GTOC11-v0: environment built" in out
     assert "batched vector env of 2 built" in out and "heyoka disk cache" in out
+
+
+def stacked(*kinds):
+    def wrap(env):
+        for kind in kinds:
+            env = wrap_uncertainty(env, kind)
+        return env
+
+    return wrap
+
+
+@pytest.mark.parametrize(
+    ("scenario", "mode", "kinds", "n_steps"),
+    [
+        ("earth_mars", "zoh", ("IC",), 80),
+        ("earth_mars", "zoh", ("ZOH",), 80),
+        ("earth_mars", "zoh", ("OD",), 80),
+        ("earth_mars", "zoh", ("EX",), 80),
+        ("psyche", "integrated", ("IC", "ZOH", "EX"), 200),
+    ],
+)
+def test_lane_wrappers_give_the_episodes_of_wrapped_scalar_envs(scenario, mode, kinds, n_steps):
+    """The paper's uncertainties on the lanes: same seeds, same realisations and episodes as
+    the same wrappers on scalar environments (SAME_STEP autoreset, unseeded resets included)."""
+    n, wrap = 3, stacked(*kinds)
+    kwargs = {"control_mode": mode}
+    vector = BatchedVectorEnv(
+        n,
+        scenario=scenario,
+        autoreset_mode=AutoresetMode.SAME_STEP,
+        lane_wrappers=[wrap, RedistributionRecorder],
+        **kwargs,
+    )
+    scalars = [
+        RedistributionRecorder(wrap(SpacecraftGuidanceEnv(scenario, **kwargs))) for _ in range(n)
+    ]
+    observations, _ = vector.reset(seed=5)
+    for i, env in enumerate(scalars):
+        assert np.allclose(env.reset(seed=5 + i)[0], observations[i], rtol=1e-6)
+    info_keys = {"IC": None, "ZOH": "missed_thrust", "OD": "orbit_determination_error"}
+    info_keys["EX"] = "thrust_execution_error"
+    keys = [info_keys[k] for k in kinds if info_keys[k]] + ["terminal_reward_if_stopped"]
+    ends = 0
+    for actions in random_actions(vector.single_action_space.shape, n, n_steps, seed=2):
+        observations, rewards, terminated, truncated, infos = vector.step(actions)
+        for i, env in enumerate(scalars):
+            observation, reward, term, trunc, info = env.step(actions[i])
+            assert (terminated[i], truncated[i]) == (term, trunc)
+            assert rewards[i] == pytest.approx(reward, rel=1e-9, abs=1e-9)
+            lane_info = infos["final_info"] if term or trunc else infos
+            for key in keys:
+                assert np.allclose(lane_info[key][i], info[key], rtol=1e-9, atol=1e-9), key
+            if term or trunc:
+                ends += 1
+                observation, _ = env.reset()
+            assert np.allclose(observations[i], observation, rtol=1e-6, atol=1e-9)
+    assert ends >= 1
+
+
+def test_a_wrapper_that_does_not_split_its_step_is_refused_on_the_lanes():
+    with pytest.raises(TypeError, match="TransformReward does not split its step"):
+        BatchedVectorEnv(
+            2,
+            scenario="gtoc11",
+            lane_wrappers=[lambda env: gym.wrappers.TransformReward(env, lambda r: 2 * r)],
+        )
+
+
+def test_make_vec_passes_lane_wrappers_and_calls_reach_through_them():
+    vector = gym.make_vec(
+        "SpaceGC/GTOC11-v0", num_envs=2, lane_wrappers=[lambda env: wrap_uncertainty(env, "EX")]
+    )
+    assert isinstance(vector.envs[0], ThrustExecutionError)
+    assert vector.call("control_mode") == ("zoh", "zoh")  # an attribute of the base env
+    vector.reset(seed=0)
+    _, _, _, _, infos = vector.step(np.tile([1.0, 0.0, 0.0], (2, 1)))
+    assert infos["thrust_execution_error"].shape == (2, 3)

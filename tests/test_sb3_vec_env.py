@@ -56,3 +56,21 @@ def test_ppo_trains_on_the_batched_sb3_vec_env_with_weights_synced_without_recom
     model.learn(total_timesteps=64)
     assert integrator_build_count() == builds
     assert all(np.array_equal(w, weights) for w in env.env_method("network_parameters"))
+
+
+def test_lane_wrappers_through_the_sb3_adapter():
+    from spacegc_envs.wrappers import MissedThrust, get_preset, wrap_uncertainty
+
+    env = batched_sb3_vec_env(
+        "SpaceGC/EarthMars-v0",
+        n_envs=2,
+        seed=0,
+        lane_wrappers=[lambda e: wrap_uncertainty(e, "ZOH")],
+    )
+    assert env.env_is_wrapped(MissedThrust) == [True, True]
+    env.reset()
+    env.step_async(np.tile([1.0, 0.0, 1.0, 0.0], (2, 1)).astype(np.float32))
+    _, _, _, infos = env.step_wait()
+    assert all("missed_thrust" in info for info in infos)
+    expected = get_preset("earth_mars", "ZOH").probability_per_step
+    assert env.get_attr("probability_per_step") == [expected, expected]  # reached through wrappers

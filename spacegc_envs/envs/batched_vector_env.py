@@ -26,16 +26,21 @@ and nothing is copied per step. A step:
    start the step near the surface.
 
 Results equal those of scalar environments to rounding (batch and scalar integrators differ by
-~1e-14 relative, from vectorised elementary functions), with the same outcomes. Uncertainty
-wrappers (``spacegc_envs.wrappers``) wrap single environments: use them with
-``vectorization_mode="sync"`` or ``"async"``; here actuator errors and initial conditions are
-reachable through ``call("set_actuator_error", ...)`` and ``reset(options=...)``.
+~1e-14 relative, from vectorised elementary functions), with the same outcomes.
+
+Wrappers: ``lane_wrappers=[f, g, ...]`` wraps every lane as ``g(f(env))``, as Gymnasium's
+``make_vec(..., wrappers=)`` does for its sync vector env. A lane wrapper must split its step
+into ``step_before(action)`` and ``step_after(*result)`` (the package's uncertainty and reward
+wrappers do: ``spacegc_envs.wrappers.SplitStepWrapper``), so that the batched integration can
+run between the two; any other wrapper needs ``vectorization_mode="sync"``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
 
+import gymnasium as gym
 import heyoka as hy
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -99,9 +104,11 @@ class BatchedVectorEnv(VectorEnv):
 
     Arguments: ``num_envs``, ``autoreset_mode`` (Gymnasium's ``AutoresetMode``: ``NEXT_STEP``,
     the default, ``SAME_STEP`` with ``final_obs`` / ``final_info`` in ``info``, or ``DISABLED``
-    with ``reset(options={"reset_mask": mask})``), and the keywords of the environment
-    (``control_mode``, ``network_parameters``, scenario fields, ...), the same for every lane.
-    ``reset(seed=s)`` seeds lane i with ``s + i``, as Gymnasium's vector envs do.
+    with ``reset(options={"reset_mask": mask})``), ``lane_wrappers`` (callables applied to every
+    lane in order, each returning a split-step wrapper: see the module doc), and the keywords of
+    the environment (``control_mode``, ``network_parameters``, scenario fields, ...), the same
+    for every lane. ``reset(seed=s)`` seeds lane i with ``s + i``, as Gymnasium's vector envs do.
+    ``envs`` are the lanes as wrapped (``envs[i].unwrapped`` the environment).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -115,6 +122,7 @@ class BatchedVectorEnv(VectorEnv):
         num_envs: int = 1,
         *,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        lane_wrappers: Sequence[Callable[[gym.Env], gym.Env]] = (),
         **env_kwargs: Any,
     ) -> None:
         if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
@@ -122,20 +130,23 @@ class BatchedVectorEnv(VectorEnv):
         self.autoreset_mode = AutoresetMode(autoreset_mode)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         # Environments of one kind copy one built integrator (see spacecraft_env's templates).
-        self.envs = [self.env_class(**env_kwargs) for _ in range(num_envs)]
-        first = self.envs[0]
+        self._bases = [self.env_class(**env_kwargs) for _ in range(num_envs)]
+        self.envs = [_wrapped(base, lane_wrappers) for base in self._bases]
+        # Each lane's wrappers, outermost first.
+        self._chains = [_split_step_chain(lane) for lane in self.envs]
+        first = self._bases[0]
         self.num_envs = num_envs
         self.render_mode = first.render_mode
-        self.single_observation_space = first.observation_space
-        self.single_action_space = first.action_space
-        self.observation_space = batch_space(first.observation_space, num_envs)
-        self.action_space = batch_space(first.action_space, num_envs)
+        self.single_observation_space = self.envs[0].observation_space
+        self.single_action_space = self.envs[0].action_space
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
 
-        parameters = np.column_stack([np.asarray(e._integrators[0].pars) for e in self.envs])
+        parameters = np.column_stack([np.asarray(e._integrators[0].pars) for e in self._bases])
         self._batch = first._make_stage_integrator(
             0, batch_size=num_envs, parameters=parameters if parameters.size else None
         )
-        for i, env in enumerate(self.envs):
+        for i, env in enumerate(self._bases):
             env._use_stage_integrator(0, BatchLane(self._batch, i))
         self._times = self._batch.time  # a live view
         control = first._control
@@ -145,7 +156,8 @@ class BatchedVectorEnv(VectorEnv):
             self._z = np.empty((control.action_dim, num_envs))
         self._autoreset = np.zeros(num_envs, dtype=bool)
         self._observations = np.zeros(
-            (num_envs, *first.observation_space.shape), dtype=first.observation_space.dtype
+            (num_envs, *self.single_observation_space.shape),
+            dtype=self.single_observation_space.dtype,
         )
 
     # ----------------------------------------------------------------------------------------
@@ -196,7 +208,7 @@ class BatchedVectorEnv(VectorEnv):
         ``(lane, info)`` pairs (the reset info of a lane reset in this call) and ``finals`` are
         ``(lane, final observation, final info)`` of the episodes that ended and were reset in
         this call (``SAME_STEP``). The observations are in :attr:`observations`."""
-        n, envs, batch = self.num_envs, self.envs, self._batch
+        n, envs, lanes, batch = self.num_envs, self._bases, self.envs, self._batch
         actions = np.asarray(actions, dtype=np.float64)
         expected = (n, *self.single_action_space.shape)
         if actions.shape != expected:
@@ -214,14 +226,17 @@ class BatchedVectorEnv(VectorEnv):
         in_batch, alone = [], []
         for i, env in enumerate(envs):
             if self.autoreset_mode is AutoresetMode.NEXT_STEP and self._autoreset[i]:
-                self._observations[i], info = env.reset()
+                self._observations[i], info = lanes[i].reset()
                 lane_infos.append((i, info))
                 continue
+            action = actions[i]
+            for wrapper in self._chains[i]:
+                action = wrapper.step_before(action)
             if env._stage == 0:
-                starts[i] = env._begin_step(actions[i], None if z is None else z[i])
+                starts[i] = env._begin_step(action, None if z is None else z[i])
                 in_batch.append(i)
             else:
-                starts[i] = env._begin_step(actions[i])
+                starts[i] = env._begin_step(action)
                 alone.append(i)
 
         # After the resets above: lanes not integrated here must stay where they now are.
@@ -235,12 +250,15 @@ class BatchedVectorEnv(VectorEnv):
             results.append((i, envs[i]._finish_step(starts[i], outcome)))
 
         finals = []
-        for i, (observation, reward, term, trunc, info) in results:
+        for i, result in results:
+            for wrapper in reversed(self._chains[i]):
+                result = wrapper.step_after(*result)
+            observation, reward, term, trunc, info = result
             self._observations[i], rewards[i] = observation, reward
             terminated[i], truncated[i] = term, trunc
             if (term or trunc) and self.autoreset_mode is AutoresetMode.SAME_STEP:
                 finals.append((i, observation, info))
-                self._observations[i], info = envs[i].reset()
+                self._observations[i], info = lanes[i].reset()
             lane_infos.append((i, info))
         self._autoreset = terminated | truncated
         return rewards, terminated, truncated, lane_infos, finals
@@ -304,12 +322,12 @@ class BatchedVectorEnv(VectorEnv):
         into the batch integrator's parameters, so nothing is recompiled."""
         results = []
         for env in self.envs:
-            attribute = getattr(env, name)
+            attribute = env.get_wrapper_attr(name)
             results.append(attribute(*args, **kwargs) if callable(attribute) else attribute)
         return tuple(results)
 
     def get_attr(self, name: str) -> tuple[Any, ...]:
-        return tuple(getattr(env, name) for env in self.envs)
+        return tuple(env.get_wrapper_attr(name) for env in self.envs)
 
     def set_attr(self, name: str, values: Any) -> None:
         if not isinstance(values, list | tuple):
@@ -317,7 +335,7 @@ class BatchedVectorEnv(VectorEnv):
         if len(values) != self.num_envs:
             raise ValueError(f"got {len(values)} values for num_envs={self.num_envs}")
         for env, value in zip(self.envs, values, strict=True):
-            setattr(env, name, value)
+            env.set_wrapper_attr(name, value)
 
     def render(self) -> tuple:
         return tuple(env.render() for env in self.envs)
@@ -325,6 +343,28 @@ class BatchedVectorEnv(VectorEnv):
     def close_extras(self, **kwargs: Any) -> None:
         for env in self.envs:
             env.close()
+
+
+def _wrapped(env: gym.Env, wrappers: Sequence[Callable[[gym.Env], gym.Env]]) -> gym.Env:
+    for wrap in wrappers:
+        env = wrap(env)
+    return env
+
+
+def _split_step_chain(lane: gym.Env) -> list:
+    """The wrappers of ``lane``, outermost first; each must split its step (see the module doc)."""
+    chain = []
+    while lane is not lane.unwrapped:
+        if not (hasattr(lane, "step_before") and hasattr(lane, "step_after")):
+            raise TypeError(
+                f"lane wrapper {type(lane).__name__} does not split its step into step_before "
+                "and step_after (spacegc_envs.wrappers.SplitStepWrapper), so the batched "
+                "integration cannot run inside it; use make_vec(..., vectorization_mode='sync', "
+                "wrappers=...) for it"
+            )
+        chain.append(lane)
+        lane = lane.env
+    return chain
 
 
 class GTOC11VectorEnv(BatchedVectorEnv):

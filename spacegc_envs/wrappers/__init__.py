@@ -28,11 +28,16 @@ Common semantics:
 * Parameters carry their units (``position_error_m``, ``period_s``, ``probability_per_step``,
   ``thrust_error_fraction`` with 0.1 = 10 %); bad values raise ``ValueError`` naming them.
 
+Every wrapper here is a :class:`SplitStepWrapper` (its step is ``step_after(env.step(
+step_before(action)))``), so it also goes on the lanes of the batched vector env:
+``gymnasium.make_vec(id, num_envs, lane_wrappers=[lambda env: wrap_uncertainty(env, "EX")])``.
+
 The paper's magnitudes per scenario are in :mod:`spacegc_envs.wrappers.presets`. Reward
 redistribution (causal wrapper, the N + D form, SB3 and TorchRL adapters) is in
 :mod:`spacegc_envs.wrappers.redistribution`.
 """
 
+from spacegc_envs.wrappers._common import SplitStepWrapper
 from spacegc_envs.wrappers.initial_conditions import InitialConditionError
 from spacegc_envs.wrappers.missed_thrust import MissedThrust
 from spacegc_envs.wrappers.orbit_determination import OrbitDeterminationError
@@ -77,6 +82,7 @@ __all__ = [
     "OrbitDeterminationPreset",
     "Redistribution",
     "RedistributionRecorder",
+    "SplitStepWrapper",
     "ThrustExecutionError",
     "ThrustExecutionPreset",
     "UncertaintyPresets",

@@ -14,6 +14,27 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+
+class SplitStepWrapper(gym.Wrapper):
+    """A wrapper whose step is ``step_after(*env.step(step_before(action)))``.
+
+    Written this way, a wrapper also works on the lanes of the batched vector env
+    (:class:`spacegc_envs.envs.batched_vector_env.BatchedVectorEnv`, ``lane_wrappers=``), which
+    runs every lane's ``step_before`` chain, integrates all lanes together, then runs their
+    ``step_after`` chains. ``step_before`` may act on the environment (actuator faults) and
+    returns the action passed on; ``step_after`` returns the step's result passed up.
+    """
+
+    def step(self, action):
+        return self.step_after(*self.env.step(self.step_before(action)))
+
+    def step_before(self, action):
+        return action
+
+    def step_after(self, observation, reward, terminated, truncated, info):
+        return observation, reward, terminated, truncated, info
+
+
 # Relative slack when comparing a step's start time with a redraw time: the environment's clock is
 # a float sum of action intervals, so 28 steps of 1 day may end a hair before 28 days.
 TIME_SLACK = 1e-9

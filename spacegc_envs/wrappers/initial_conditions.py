@@ -7,10 +7,15 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from spacegc_envs.wrappers._common import check_non_negative, episode_generator, scenario_of
+from spacegc_envs.wrappers._common import (
+    SplitStepWrapper,
+    check_non_negative,
+    episode_generator,
+    scenario_of,
+)
 
 
-class InitialConditionError(gym.Wrapper):
+class InitialConditionError(SplitStepWrapper):
     """Start each episode from a perturbed initial state (the paper's IC errors).
 
     Each position and velocity component gets an independent error, uniform in

@@ -9,6 +9,7 @@ import gymnasium as gym
 
 from spacegc_envs.wrappers._common import (
     TIME_SLACK,
+    SplitStepWrapper,
     check_non_negative,
     check_probability,
     episode_generator,
@@ -16,7 +17,7 @@ from spacegc_envs.wrappers._common import (
 )
 
 
-class MissedThrust(gym.Wrapper):
+class MissedThrust(SplitStepWrapper):
     """Thrust outages: at each action step an outage starts with ``probability_per_step``.
 
     An outage that starts at a step beginning at time t switches the engine off (no thrust, no
@@ -37,6 +38,7 @@ class MissedThrust(gym.Wrapper):
         self._rng = None
         self._time_s = 0.0
         self._outage_end_s = -math.inf
+        self._engine_on = True  # during the current step
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         observation, info = self.env.reset(seed=seed, options=options)
@@ -46,17 +48,19 @@ class MissedThrust(gym.Wrapper):
         set_actuator_fault(self, engine_on=True)
         return observation, info
 
-    def step(self, action):
+    def step_before(self, action):
         if self._rng is None:
             raise RuntimeError("step() called before reset()")
         t = self._time_s
         if self._rng.random() < self.probability_per_step:
             self._outage_end_s = max(self._outage_end_s, t + self.outage_duration_s)
         slack = TIME_SLACK * max(self.outage_duration_s, 1.0)
-        engine_on = not (t < self._outage_end_s - slack)
-        set_actuator_fault(self, engine_on=engine_on)
-        observation, reward, terminated, truncated, info = self.env.step(action)
+        self._engine_on = not (t < self._outage_end_s - slack)
+        set_actuator_fault(self, engine_on=self._engine_on)
+        return action
+
+    def step_after(self, observation, reward, terminated, truncated, info):
         self._time_s = float(info["time_of_flight_s"])
         info = dict(info)
-        info["missed_thrust"] = not engine_on
+        info["missed_thrust"] = not self._engine_on
         return observation, reward, terminated, truncated, info

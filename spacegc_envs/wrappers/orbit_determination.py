@@ -9,6 +9,7 @@ import numpy as np
 
 from spacegc_envs.wrappers._common import (
     RedrawClock,
+    SplitStepWrapper,
     check_non_negative,
     check_period,
     episode_generator,
@@ -16,7 +17,7 @@ from spacegc_envs.wrappers._common import (
 )
 
 
-class OrbitDeterminationError(gym.Wrapper):
+class OrbitDeterminationError(SplitStepWrapper):
     """Add uniform position and velocity errors to the observation, held for ``period_s``.
 
     Each position and velocity component gets an error uniform in ``[-position_error_m, +]`` and
@@ -73,10 +74,12 @@ class OrbitDeterminationError(gym.Wrapper):
         self._draw()
         return self._corrupt(observation, info)
 
-    def step(self, action):
+    def step_before(self, action):
         if self._rng is None:
             raise RuntimeError("step() called before reset()")
-        observation, reward, terminated, truncated, info = self.env.step(action)
+        return action
+
+    def step_after(self, observation, reward, terminated, truncated, info):
         if self._clock.due(float(info["time_of_flight_s"])):
             self._draw()
         observation, info = self._corrupt(observation, info)

@@ -37,7 +37,7 @@ import numpy as np
 
 from spacegc_envs.rewards import fuel_optimal_terminal_reward, time_optimal_terminal_reward
 from spacegc_envs.targets import make_target
-from spacegc_envs.wrappers._common import scenario_of
+from spacegc_envs.wrappers._common import SplitStepWrapper, scenario_of
 
 # Keys that RedistributionRecorder puts in every step's info (scalars), in this order.
 RECORD_KEYS = (
@@ -48,7 +48,7 @@ RECORD_KEYS = (
 )
 
 
-class CausalRewardRedistribution(gym.Wrapper):
+class CausalRewardRedistribution(SplitStepWrapper):
     """The causal step-wise redistribution, with its normaliser as a parameter.
 
     Time objective: step i gives ``-dt_i / time_scale_s`` (default the scenario's
@@ -93,8 +93,7 @@ class CausalRewardRedistribution(gym.Wrapper):
         self._time_s = float(info.get("time_of_flight_s", 0.0))
         return observation, info
 
-    def step(self, action):
-        observation, reward, terminated, truncated, info = self.env.step(action)
+    def step_after(self, observation, reward, terminated, truncated, info):
         t = float(info["time_of_flight_s"])
         terminal = float(info.get("terminal_reward", 0.0)) if (terminated or truncated) else 0.0
         if self.objective == "time":
@@ -106,7 +105,7 @@ class CausalRewardRedistribution(gym.Wrapper):
         return observation, reward, terminated, truncated, info
 
 
-class RedistributionRecorder(gym.Wrapper):
+class RedistributionRecorder(SplitStepWrapper):
     """Record, in every step's ``info``, what the N + D redistribution needs (:data:`RECORD_KEYS`).
 
     ``step_duration_s`` (dt_i), ``objective_reward`` (the step's r_o share: the environment's reward
@@ -152,8 +151,7 @@ class RedistributionRecorder(gym.Wrapper):
             ).reward_m_s
         return r_x, e_r
 
-    def step(self, action):
-        observation, reward, terminated, truncated, info = self.env.step(action)
+    def step_after(self, observation, reward, terminated, truncated, info):
         t = float(info["time_of_flight_s"])
         info = dict(info)
         state = info.get("true_observation", observation)

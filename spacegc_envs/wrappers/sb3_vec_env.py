@@ -11,7 +11,8 @@ It behaves as SB3's ``DummyVecEnv`` of the same environments: episodes reset as 
 step's ``info`` holds ``terminal_observation`` and ``TimeLimit.truncated`` then, reset infos go to
 ``reset_infos``, and seeds (``seed()``) and options (``set_options()``) apply at the next
 ``reset()``, per lane. SB3 wrappers (``VecNormalize``, ``VecMonitor``, ...) wrap it as usual;
-per-environment Gymnasium wrappers (the uncertainties) need ``DummyVecEnv`` / ``SubprocVecEnv``.
+the package's uncertainty and reward wrappers go on the lanes with ``lane_wrappers=[...]``; other
+per-environment Gymnasium wrappers need ``DummyVecEnv`` / ``SubprocVecEnv``.
 """
 
 from __future__ import annotations
@@ -102,21 +103,26 @@ def batched_sb3_vec_env_class():
             self.vector.close()
 
         def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-            return [getattr(self.vector.envs[i], attr_name) for i in self._get_indices(indices)]
+            lanes = self.vector.envs
+            return [lanes[i].get_wrapper_attr(attr_name) for i in self._get_indices(indices)]
 
         def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
             for i in self._get_indices(indices):
-                setattr(self.vector.envs[i], attr_name, value)
+                self.vector.envs[i].set_wrapper_attr(attr_name, value)
 
         def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
+            lanes = self.vector.envs
             return [
-                getattr(self.vector.envs[i], method_name)(*method_args, **method_kwargs)
+                lanes[i].get_wrapper_attr(method_name)(*method_args, **method_kwargs)
                 for i in self._get_indices(indices)
             ]
 
         def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-            # The lanes are bare environments.
-            return [False for _ in self._get_indices(indices)]
+            from stable_baselines3.common.env_util import is_wrapped
+
+            return [
+                is_wrapped(self.vector.envs[i], wrapper_class) for i in self._get_indices(indices)
+            ]
 
         def get_images(self):
             return list(self.vector.render())

@@ -9,6 +9,7 @@ import numpy as np
 
 from spacegc_envs.wrappers._common import (
     RedrawClock,
+    SplitStepWrapper,
     check_non_negative,
     check_period,
     episode_generator,
@@ -31,7 +32,7 @@ def sample_thrust_error(
     return magnitude * direction
 
 
-class ThrustExecutionError(gym.Wrapper):
+class ThrustExecutionError(SplitStepWrapper):
     """Thrust-execution errors: applied thrust ``alpha T_max (u + e)``, ``e`` redrawn every period.
 
     ``e`` is a relative error vector with a direction uniform over the sphere and a magnitude of
@@ -75,6 +76,7 @@ class ThrustExecutionError(gym.Wrapper):
         self._clock = RedrawClock(self.period_s)
         self._rng = None
         self._error = np.zeros(3)
+        self._step_error = np.zeros(3)  # the error applied during the current step
         self._time_s = 0.0
 
     def _draw(self) -> None:
@@ -89,7 +91,7 @@ class ThrustExecutionError(gym.Wrapper):
         self._draw()
         return observation, info
 
-    def step(self, action):
+    def step_before(self, action):
         if self._rng is None:
             raise RuntimeError("step() called before reset()")
         if self._clock.due(self._time_s):
@@ -97,9 +99,11 @@ class ThrustExecutionError(gym.Wrapper):
         else:
             # Re-applied each step: another wrapper may have changed the actuator meanwhile.
             set_actuator_fault(self, thrust_error=self._error)
-        error = self._error.copy()
-        observation, reward, terminated, truncated, info = self.env.step(action)
+        self._step_error = self._error.copy()
+        return action
+
+    def step_after(self, observation, reward, terminated, truncated, info):
         self._time_s = float(info["time_of_flight_s"])
         info = dict(info)
-        info["thrust_execution_error"] = error
+        info["thrust_execution_error"] = self._step_error
         return observation, reward, terminated, truncated, info
