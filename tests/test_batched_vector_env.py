@@ -114,10 +114,16 @@ def test_a_lane_does_not_depend_on_the_other_lanes_bit_for_bit():
     )
 
 
-def test_same_seed_same_episodes_bit_for_bit():
+@pytest.mark.parametrize("kinds", [(), ("IC", "ZOH", "EX")])
+def test_same_seed_same_episodes_bit_for_bit(kinds):
     results = []
     for _ in range(2):
-        vector = gym.make_vec("SpaceGC/EarthMars-v0", num_envs=2, control_mode="integrated")
+        vector = gym.make_vec(
+            "SpaceGC/EarthMars-v0",
+            num_envs=2,
+            control_mode="integrated",
+            lane_wrappers=[stacked(*kinds)] if kinds else [],
+        )
         observations, _ = vector.reset(seed=1)
         trace = [observations]
         for a in random_actions(vector.single_action_space.shape, 2, 60, seed=3):
@@ -190,6 +196,8 @@ def test_bad_actions_get_a_clear_error():
         vector.step(bad)
     with pytest.raises(ValueError, match="num_envs"):
         BatchedVectorEnv(0, scenario="psyche")
+    with pytest.raises(ValueError, match="got 3 seeds for num_envs=2"):
+        vector.reset(seed=[1, 2, 3])
 
 
 def test_attributes_and_a_lane_stepped_alone():
