@@ -34,7 +34,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.policies import ActorCriticPolicy
-from stable_baselines3.common.vec_env import SubprocVecEnv, VecNormalize
+from stable_baselines3.common.vec_env import SubprocVecEnv, VecMonitor, VecNormalize
 from torch import nn
 
 import spacegc_envs  # noqa: F401  (registration)
@@ -66,10 +66,17 @@ class GCNetActorCriticPolicy(ActorCriticPolicy):
 
 
 class SyncNetworkIntoEnvs(BaseCallback):
-    """Before each rollout, load the actor's weights into every environment's integrator."""
+    """Before each rollout, load the actor's weights into every environment's integrator (and
+    keep the mean return of the last 100 episodes, as SB3 logs it, per rollout)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.mean_returns: list[float] = []
 
     def _on_rollout_start(self) -> None:
         self.training_env.env_method("set_network_parameters", self.model.policy.actor_parameters())
+        if self.model.ep_info_buffer:
+            self.mean_returns.append(float(np.mean([e["r"] for e in self.model.ep_info_buffer])))
 
     def _on_step(self) -> bool:
         return True
@@ -101,6 +108,7 @@ def main() -> None:
         env = batched_sb3_vec_env(
             args.env, n_envs=args.n_envs, seed=args.seed, control_mode="integrated"
         )
+        env = VecMonitor(env)  # episode returns for the log (make_vec_env adds Monitor itself)
     else:
         env = make_vec_env(
             args.env,
@@ -127,7 +135,8 @@ def main() -> None:
     torch.set_num_threads(1)
 
     start = time.perf_counter()
-    model.learn(total_timesteps=updates * n_steps * args.n_envs, callback=SyncNetworkIntoEnvs())
+    sync = SyncNetworkIntoEnvs()
+    model.learn(total_timesteps=updates * n_steps * args.n_envs, callback=sync)
     elapsed = time.perf_counter() - start
 
     args.out.mkdir(parents=True, exist_ok=True)
@@ -148,9 +157,12 @@ def main() -> None:
         *_, terminated, truncated, info = check.step(check.unwrapped.network_action())
         if terminated or truncated:
             break
+    curve = sync.mean_returns
     print(
         f"{args.env}: {updates} updates x {n_steps * args.n_envs} steps in {elapsed:.1f} s; "
-        f"deterministic episode: {info['outcome']}, e_r = {info['position_error_m']:.4g} m, "
+        "mean return of the last 100 episodes: "
+        + (f"{curve[0]:.4g} after the first rollout, {curve[-1]:.4g} at the end; " if curve else "")
+        + f"deterministic episode: {info['outcome']}, e_r = {info['position_error_m']:.4g} m, "
         f"e_v = {info['velocity_error_m_s']:.4g} m/s, m_f/m0 = {info['final_mass_fraction']:.4f}; "
         f"saved {args.out / 'gcnet.npz'}"
     )
