@@ -31,7 +31,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.vec_env import SubprocVecEnv, VecMonitor, VecNormalize
@@ -39,6 +39,8 @@ from torch import nn
 
 import spacegc_envs  # noqa: F401  (registration)
 from spacegc_envs.gcnet import GCNet, save_gcnet
+from spacegc_envs.wrappers import RedistributionRecorder
+from spacegc_envs.wrappers.sb3_adapter import sb3_n_plus_d
 from spacegc_envs.wrappers.sb3_vec_env import batched_sb3_vec_env
 
 
@@ -88,6 +90,13 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=200)
     parser.add_argument("--n-envs", type=int, default=8)
     parser.add_argument("--vec-env", choices=("batched", "dummy", "subproc"), default="batched")
+    parser.add_argument(
+        "--reward",
+        choices=("step", "n+d"),
+        default="step",
+        help="the environment's step rewards, or the paper's N + D redistribution (rule: "
+        "closest approach) applied in the rollout buffer",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("runs/ppo_sb3"))
     parser.add_argument("--quick", action="store_true", help="3 small updates")
@@ -102,11 +111,19 @@ def main() -> None:
     )
     episodes_per_update = 2 if args.quick else 25
     n_steps = max(8, episodes_per_update * steps_per_episode // args.n_envs)
+    if args.reward == "n+d":
+        # N + D trains only on episodes that end within the rollout: every lane must end one.
+        n_steps = max(n_steps, scenario.step_limit + 1)
     updates = 3 if args.quick else args.updates
 
+    n_plus_d = args.reward == "n+d"
     if args.vec_env == "batched":
         env = batched_sb3_vec_env(
-            args.env, n_envs=args.n_envs, seed=args.seed, control_mode="integrated"
+            args.env,
+            n_envs=args.n_envs,
+            seed=args.seed,
+            control_mode="integrated",
+            lane_wrappers=[RedistributionRecorder] if n_plus_d else [],
         )
         env = VecMonitor(env)  # episode returns for the log (make_vec_env adds Monitor itself)
     else:
@@ -115,9 +132,13 @@ def main() -> None:
             n_envs=args.n_envs,
             seed=args.seed,
             env_kwargs={"control_mode": "integrated"},
+            wrapper_class=RedistributionRecorder if n_plus_d else None,
             vec_env_cls=SubprocVecEnv if args.vec_env == "subproc" else None,
         )
-    env = VecNormalize(env, norm_obs=False, norm_reward=True)
+    # N + D overwrites the buffer's rewards with redistributed raw ones, so the rewards are not
+    # normalised then (advantages still are, per minibatch).
+    env = VecNormalize(env, norm_obs=False, norm_reward=not n_plus_d)
+    buffer_kwargs, n_plus_d_callback = sb3_n_plus_d("closest_approach") if n_plus_d else ({}, None)
     model = PPO(
         GCNetActorCriticPolicy,
         env,
@@ -129,6 +150,7 @@ def main() -> None:
         seed=args.seed,
         device="cpu",
         verbose=0,
+        **buffer_kwargs,
     )
     network = GCNet.for_rl(n_inputs, n_outputs)
     assert model.policy.actor_parameters().shape == (network.n_parameters,)
@@ -136,7 +158,8 @@ def main() -> None:
 
     start = time.perf_counter()
     sync = SyncNetworkIntoEnvs()
-    model.learn(total_timesteps=updates * n_steps * args.n_envs, callback=sync)
+    callbacks = [sync] if n_plus_d_callback is None else [sync, n_plus_d_callback]
+    model.learn(total_timesteps=updates * n_steps * args.n_envs, callback=CallbackList(callbacks))
     elapsed = time.perf_counter() - start
 
     args.out.mkdir(parents=True, exist_ok=True)
@@ -144,7 +167,12 @@ def main() -> None:
         args.out / "gcnet.npz",
         network,
         model.policy.actor_parameters(),
-        {"trained_with": "stable-baselines3 PPO", "env": args.env, "updates": updates},
+        {
+            "trained_with": "stable-baselines3 PPO",
+            "env": args.env,
+            "updates": updates,
+            "reward": args.reward,
+        },
     )
     model.save(args.out / "ppo_model.zip")
 

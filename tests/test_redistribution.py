@@ -240,6 +240,19 @@ def test_sb3_adapter_changes_what_the_learner_sees():
     assert served == int(kept.sum())
 
 
+def test_sb3_adapter_says_so_when_no_episode_ended_in_the_rollout():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    from spacegc_envs.wrappers.sb3_adapter import sb3_n_plus_d
+
+    env = RedistributionRecorder(gym.make("SpaceGC/GTOC11-v0", episode_step_limit=50))
+    kwargs, callback = sb3_n_plus_d()
+    model = PPO("MlpPolicy", env, n_steps=8, batch_size=4, n_epochs=1, device="cpu", **kwargs)
+    with pytest.raises(RuntimeError, match=r"no episode ended within this rollout.*n_steps \(8\)"):
+        model.learn(8, callback=callback)
+
+
 def test_torchrl_adapter_changes_what_the_learner_sees():
     pytest.importorskip("torchrl")
     import torch

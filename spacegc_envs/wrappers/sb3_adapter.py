@@ -89,6 +89,13 @@ def n_plus_d_rollout_buffer_class():
         def get(self, batch_size: int | None = None):
             assert self.full, ""
             kept = self.swap_and_flatten(self.kept).reshape(-1)
+            if not kept.any():
+                # SB3's update loop would fail on an unbound loss; say what is wrong instead.
+                raise RuntimeError(
+                    "N + D: no episode ended within this rollout, so no step has a "
+                    f"redistributed reward to train on; make n_steps ({self.buffer_size}) longer "
+                    "than an episode"
+                )
             # The legacy global generator, as SB3's own buffer: SB3's set_random_seed seeds it.
             indices = np.random.permutation(np.flatnonzero(kept))  # noqa: NPY002
             if not self.generator_ready:
