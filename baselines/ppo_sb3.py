@@ -112,8 +112,9 @@ def main() -> None:
     episodes_per_update = 2 if args.quick else 25
     n_steps = max(8, episodes_per_update * steps_per_episode // args.n_envs)
     if args.reward == "n+d":
-        # N + D trains only on episodes that end within the rollout: every lane must end one.
-        n_steps = max(n_steps, scenario.step_limit + 1)
+        # N + D trains only on the kept steps of episodes that end within the rollout: twice the
+        # longest episode holds a whole one in every lane.
+        n_steps = max(n_steps, 2 * scenario.step_limit + 1)
     updates = 3 if args.quick else args.updates
 
     n_plus_d = args.reward == "n+d"

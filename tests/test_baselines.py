@@ -89,3 +89,18 @@ def test_torchrl_training_syncs_every_batch_into_the_batched_env():
     for lane_weights in baseline.vector_env_of(env).call("network_parameters"):
         np.testing.assert_array_equal(lane_weights, final)
     assert network == GCNet.for_rl(6, 3)
+
+
+def test_sb3_baseline_quick_run_with_n_plus_d_on_the_batched_env(tmp_path):
+    import subprocess
+    import sys
+
+    result = subprocess.run(
+        [sys.executable, str(BASELINE), "--quick", "--reward", "n+d", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "deterministic episode" in result.stdout
+    assert (tmp_path / "gcnet.npz").exists()

@@ -249,7 +249,7 @@ def test_sb3_adapter_says_so_when_no_episode_ended_in_the_rollout():
     env = RedistributionRecorder(gym.make("SpaceGC/GTOC11-v0", episode_step_limit=50))
     kwargs, callback = sb3_n_plus_d()
     model = PPO("MlpPolicy", env, n_steps=8, batch_size=4, n_epochs=1, device="cpu", **kwargs)
-    with pytest.raises(RuntimeError, match=r"no episode ended within this rollout.*n_steps \(8\)"):
+    with pytest.raises(RuntimeError, match=r"no step of this rollout is kept.*n_steps \(8\)"):
         model.learn(8, callback=callback)
 
 

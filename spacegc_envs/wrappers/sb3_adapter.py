@@ -92,9 +92,9 @@ def n_plus_d_rollout_buffer_class():
             if not kept.any():
                 # SB3's update loop would fail on an unbound loss; say what is wrong instead.
                 raise RuntimeError(
-                    "N + D: no episode ended within this rollout, so no step has a "
-                    f"redistributed reward to train on; make n_steps ({self.buffer_size}) longer "
-                    "than an episode"
+                    "N + D: no step of this rollout is kept (no episode whose first N steps lie "
+                    "in it has ended), so there is nothing to train on; make n_steps "
+                    f"({self.buffer_size}) at least twice the longest episode"
                 )
             # The legacy global generator, as SB3's own buffer: SB3's set_random_seed seeds it.
             indices = np.random.permutation(np.flatnonzero(kept))  # noqa: NPY002
