@@ -19,8 +19,8 @@ pytest.importorskip("stable_baselines3")
 BASELINE = Path(__file__).resolve().parents[1] / "baselines" / "ppo_sb3.py"
 
 
-def load_baseline():
-    spec = importlib.util.spec_from_file_location("ppo_sb3", BASELINE)
+def load_baseline(path=BASELINE):
+    spec = importlib.util.spec_from_file_location(path.stem, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -54,10 +54,7 @@ TORCHRL_BASELINE = Path(__file__).resolve().parents[1] / "baselines" / "ppo_torc
 
 def load_torchrl_baseline():
     pytest.importorskip("torchrl")
-    spec = importlib.util.spec_from_file_location("ppo_torchrl", TORCHRL_BASELINE)
-    baseline = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(baseline)
-    return baseline
+    return load_baseline(TORCHRL_BASELINE)
 
 
 def test_torchrl_actor_mean_is_the_integrated_network():
