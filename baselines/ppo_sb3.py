@@ -98,6 +98,9 @@ def main() -> None:
         "closest approach) applied in the rollout buffer",
     )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--n-steps", type=int, default=None, help="rollout steps per lane (default: 25 episodes)"
+    )
     parser.add_argument("--out", type=Path, default=Path("runs/ppo_sb3"))
     parser.add_argument("--quick", action="store_true", help="3 small updates")
     args = parser.parse_args()
@@ -111,6 +114,8 @@ def main() -> None:
     )
     episodes_per_update = 2 if args.quick else 25
     n_steps = max(8, episodes_per_update * steps_per_episode // args.n_envs)
+    if args.n_steps is not None:
+        n_steps = args.n_steps
     if args.reward == "n+d":
         # N + D trains only on the kept steps of episodes that end within the rollout: twice the
         # longest episode holds a whole one in every lane.
