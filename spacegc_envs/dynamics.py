@@ -115,7 +115,6 @@ def make_integrator(
     tolerance: float | None = None,
     compact_mode: bool = False,
     batch_size: int | None = None,
-    parameters=None,
 ):
     """A Taylor-adaptive integrator of the equations of motion, ZOH-controlled by default.
 
@@ -123,7 +122,6 @@ def make_integrator(
     a ``heyoka.event_direction``). With ``batch_size`` the integrator is a
     ``taylor_adaptive_batch`` of that many independent lanes (heyoka's SIMD batch mode; each lane
     has its own state, time, parameters and events), else a scalar ``taylor_adaptive``.
-    ``parameters`` are the initial runtime parameter values (default zeros).
 
     The initial state is a placeholder on a unit circular orbit; environments set time and state at
     each reset and reuse the integrator (it is compiled once).
@@ -138,8 +136,6 @@ def make_integrator(
         if not (0 < tolerance < 1) or not math.isfinite(tolerance):
             raise ValueError(f"tolerance must be in (0, 1), got {tolerance!r}")
         kwargs["tol"] = tolerance
-    if parameters is not None:
-        kwargs["pars"] = parameters
     events = terminal_events or []
     _builds += 1
     if batch_size is None:

@@ -35,7 +35,7 @@ def fly_guidance(env):
     while True:
         action = guidance(obs, info["time_of_flight_s"])
         obs, _, terminated, truncated, info = env.step(action)
-        controls.append(np.array(env.unwrapped._pars[:4]))
+        controls.append(np.array(env.unwrapped._integrator.pars[:4]))
         stages.append(env.unwrapped._stage)
         if terminated or truncated:
             return info, controls, stages

@@ -88,15 +88,36 @@ class BatchLane:
         """Integrate this lane alone (the others held where they are) to ``t``: when a landing's
         lane comes back from the near-surface stage within a step, or a sub-environment is
         stepped on its own."""
-        batch, index = self._batch, self._index
-        targets = np.array(batch.time)
-        targets[index] = t
-        for _ in range(_MAX_PROPAGATION_CALLS):
-            batch.propagate_until(targets)
-            outcome = int(batch.propagate_res[index][0])
-            if outcome != _STOPPED_FOR_ANOTHER_LANE:
-                return (outcome,)
-        raise RuntimeError(f"the batch integration of lane {index} did not reach t = {t}")
+        targets = np.array(self._times)
+        targets[self._index] = t
+        return (propagate_lanes(self._batch, [self._index], targets)[self._index],)
+
+
+def propagate_lanes(batch, lanes: list[int], targets: np.ndarray) -> dict[int, int]:
+    """Integrate ``lanes`` of ``batch`` to their ``targets`` (the other lanes' targets must be
+    their current times, so they stay put); the heyoka outcome of each lane. ``targets`` is
+    modified."""
+    outcomes: dict[int, int] = {}
+    running, times = lanes, batch.time
+    for _ in range(_MAX_PROPAGATION_CALLS):
+        if not running:
+            return outcomes
+        batch.propagate_until(targets)
+        results = batch.propagate_res
+        still_running = []
+        for i in running:
+            outcome = int(results[i][0])
+            if outcome == _STOPPED_FOR_ANOTHER_LANE:
+                still_running.append(i)
+            else:
+                outcomes[i] = outcome
+                # Held where it stopped while the other lanes go on.
+                targets[i] = times[i]
+        running = still_running
+    raise RuntimeError(
+        f"the batch integration of lanes {running} did not reach the step end in "
+        f"{_MAX_PROPAGATION_CALLS} calls"
+    )
 
 
 class BatchedVectorEnv(VectorEnv):
@@ -142,10 +163,8 @@ class BatchedVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
 
-        parameters = np.column_stack([np.asarray(e._integrators[0].pars) for e in self._bases])
-        self._batch = first._make_stage_integrator(
-            0, batch_size=num_envs, parameters=parameters if parameters.size else None
-        )
+        # Each lane takes its environment's state, time and parameters when it is put in.
+        self._batch = first._make_stage_integrator(0, batch_size=num_envs)
         for i, env in enumerate(self._bases):
             env._use_stage_integrator(0, BatchLane(self._batch, i))
         self._times = self._batch.time  # a live view
@@ -243,7 +262,7 @@ class BatchedVectorEnv(VectorEnv):
         targets = self._times.copy()
         for i in in_batch:
             targets[i] = starts[i][1]
-        outcomes = self._propagate_batch(in_batch, targets)
+        outcomes = propagate_lanes(batch, in_batch, targets)
         results = [(i, envs[i]._finish_step(starts[i], outcomes[i])) for i in in_batch]
         for i in alone:
             outcome = int(envs[i]._integrator.propagate_until(starts[i][1])[0])
@@ -289,31 +308,6 @@ class BatchedVectorEnv(VectorEnv):
         return infos
 
     # ----------------------------------------------------------------------------------------
-    def _propagate_batch(self, lanes: list[int], targets: np.ndarray) -> dict[int, int]:
-        """Integrate ``lanes`` to their ``targets`` in the batch integrator (the other lanes'
-        targets are their current times); the heyoka outcome of each lane."""
-        outcomes: dict[int, int] = {}
-        batch, running, times = self._batch, lanes, self._times
-        for _ in range(_MAX_PROPAGATION_CALLS):
-            if not running:
-                return outcomes
-            batch.propagate_until(targets)
-            results = batch.propagate_res
-            still_running = []
-            for i in running:
-                outcome = int(results[i][0])
-                if outcome == _STOPPED_FOR_ANOTHER_LANE:
-                    still_running.append(i)
-                else:
-                    outcomes[i] = outcome
-                    # Held where it stopped while the other lanes go on.
-                    targets[i] = times[i]
-            running = still_running
-        raise RuntimeError(
-            f"the batch integration of lanes {running} did not reach the step end in "
-            f"{_MAX_PROPAGATION_CALLS} calls"
-        )
-
     # ----------------------------------------------------------------------------------------
     def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
         """Call a sub-environment method (or read an attribute) on every lane; a tuple of results.

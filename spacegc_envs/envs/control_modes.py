@@ -41,10 +41,6 @@ class ControlMode:
     default_tolerance: float | None = None
 
     def __init__(self, constants: NonDimensionalConstants, fuel_optimal: bool) -> None:
-        # Runtime parameters [0, step_parameter_count) change at every step; the others (network
-        # weights) only when ``parameters_version`` changes.
-        self.step_parameter_count = 0
-        self.parameters_version = 0
         self.constants = constants
         self.fuel_optimal = fuel_optimal
         self.action_dim = 4 if fuel_optimal else 3
@@ -83,10 +79,6 @@ class ZeroOrderHold(ControlMode):
     """Parameters ``[throttle, ux, uy, uz]`` held for the step."""
 
     name = "zoh"
-
-    def __init__(self, constants, fuel_optimal) -> None:
-        super().__init__(constants, fuel_optimal)
-        self.step_parameter_count = 4
 
     def expressions(self):
         return hy.par[0], (hy.par[1], hy.par[2], hy.par[3])
@@ -139,7 +131,7 @@ class IntegratedPolicy(ControlMode):
         if network.output_activation != "tanh":
             raise ValueError("integrated mode needs a network with a tanh output (the action box)")
         self.network = network
-        self._weights_offset = self.step_parameter_count = self.action_dim + 4
+        self._weights_offset = self.action_dim + 4
         self._initial_weights = network.validate_parameters(
             network.initial_parameters()
             if network_parameters is None
@@ -169,7 +161,6 @@ class IntegratedPolicy(ControlMode):
     def set_network_parameters(self, flat) -> None:
         weights = self.network.validate_parameters(flat_parameters(flat))
         self.pars[self._weights_offset :] = weights
-        self.parameters_version += 1
         # The per-step mean uses the same numbers as the integrator: a copy split into layers.
         self._layers = self.network.unflatten(weights.copy())
 

@@ -51,7 +51,7 @@ class SpacecraftGuidanceEnv(gym.Env):
     (default float32),
     ``integrator_tolerance`` (heyoka's ``tol``; default machine epsilon, and 1e-12 in integrated
     mode, where each Taylor order of the network is expensive: see
-    :attr:`~spacegc_envs.envs.control_modes.IntegratedPolicy.DEFAULT_TOLERANCE`),
+    :attr:`~spacegc_envs.envs.control_modes.IntegratedPolicy.default_tolerance`),
     ``integrator_compact_mode`` (heyoka's compact mode for the control; default on in integrated
     mode, where it compiles the network in ~1 s; ``False`` there compiles for ~30 s once per
     machine, kept in heyoka's disk cache, for steps about twice as fast; the landings'
@@ -127,7 +127,6 @@ class SpacecraftGuidanceEnv(gym.Env):
         self._stage = 0
         self._integrator = self._integrators[0]
         self._control.bind(self._integrator)
-        self._pars = self._integrator.pars
         self._state = self._integrator.state
         self._dimension = self.constants.dimension
         self._initial_state = np.array(
@@ -270,7 +269,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         state = self._state[: self._dimension] if observation is None else observation
         return policy.mean_action(np.asarray(state, dtype=np.float64))
 
-    def _make_stage_integrator(self, stage: int, batch_size: int | None = None, parameters=None):
+    def _make_stage_integrator(self, stage: int, batch_size: int | None = None):
         """A (batch) integrator of event stage ``stage`` with this environment's options."""
         key = (
             self.scenario,
@@ -296,10 +295,7 @@ class SpacecraftGuidanceEnv(gym.Env):
             if len(_INTEGRATOR_TEMPLATES) >= _MAX_TEMPLATES:
                 _INTEGRATOR_TEMPLATES.pop(next(iter(_INTEGRATOR_TEMPLATES)))
             _INTEGRATOR_TEMPLATES[key] = template
-        integrator = copy.deepcopy(template)
-        if parameters is not None:
-            integrator.pars[:] = parameters
-        return integrator
+        return copy.deepcopy(template)
 
     def _use_stage_integrator(self, stage: int, integrator) -> None:
         """Replace stage ``stage``'s integrator (the batched vector env puts a lane of its batch
@@ -310,10 +306,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         integrator.time = previous.time
         self._integrators[stage] = integrator
         if self._stage == stage:
-            self._control.rebind(integrator)
-            self._integrator = integrator
-            self._pars = integrator.pars
-            self._state = integrator.state
+            self._activate(integrator)
 
     def _integrated_policy(self, method: str) -> IntegratedPolicy:
         if not isinstance(self._control, IntegratedPolicy):
@@ -364,10 +357,13 @@ class SpacecraftGuidanceEnv(gym.Env):
         # still be in its cooldown.
         integrator.reset_cooldowns()
         if integrator is not self._integrator:
-            self._control.rebind(integrator)
+            self._activate(integrator)
         self._stage = stage
+
+    def _activate(self, integrator) -> None:
+        """Make ``integrator`` the one that steps, with the control's parameters moved to it."""
+        self._control.rebind(integrator)
         self._integrator = integrator
-        self._pars = integrator.pars
         self._state = integrator.state
 
     def _episode_end(self, event: str | None, t: float) -> str | None:
