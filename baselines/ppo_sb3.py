@@ -4,7 +4,7 @@
     python baselines/ppo_sb3.py --quick            # a few updates, to check the pipeline
 
 Rollouts run on the batched vector env by default (``--vec-env batched``: all ``--n-envs`` lanes
-in one heyoka batch integrator, :mod:`spacegc_envs.wrappers.sb3_vec_env`); ``--vec-env dummy``
+in one heyoka batch integrator, :mod:`spacegc_envs.integrations.sb3_vec_env`); ``--vec-env dummy``
 or ``subproc`` use SB3's own vector envs of single environments (needed for Gymnasium wrappers).
 
 The actor is the paper's RL G&CNET (3 x 32 softplus, tanh output) and its mean is integrated
@@ -39,9 +39,9 @@ from torch import nn
 
 import spacegc_envs  # noqa: F401  (registration)
 from spacegc_envs.gcnet import GCNet, save_gcnet
+from spacegc_envs.integrations.sb3_n_plus_d import sb3_n_plus_d
+from spacegc_envs.integrations.sb3_vec_env import batched_sb3_vec_env
 from spacegc_envs.wrappers import RedistributionRecorder
-from spacegc_envs.wrappers.sb3_adapter import sb3_n_plus_d
-from spacegc_envs.wrappers.sb3_vec_env import batched_sb3_vec_env
 
 
 class GCNetActorCriticPolicy(ActorCriticPolicy):

@@ -201,7 +201,7 @@ def test_sb3_adapter_changes_what_the_learner_sees():
     pytest.importorskip("stable_baselines3")
     from stable_baselines3 import PPO
 
-    from spacegc_envs.wrappers.sb3_adapter import sb3_n_plus_d
+    from spacegc_envs.integrations.sb3_n_plus_d import sb3_n_plus_d
 
     log = InfoLog(
         RedistributionRecorder(
@@ -244,7 +244,7 @@ def test_sb3_adapter_says_so_when_no_episode_ended_in_the_rollout():
     pytest.importorskip("stable_baselines3")
     from stable_baselines3 import PPO
 
-    from spacegc_envs.wrappers.sb3_adapter import sb3_n_plus_d
+    from spacegc_envs.integrations.sb3_n_plus_d import sb3_n_plus_d
 
     env = RedistributionRecorder(gym.make("SpaceGC/GTOC11-v0", episode_step_limit=50))
     kwargs, callback = sb3_n_plus_d()
@@ -258,7 +258,7 @@ def test_torchrl_adapter_changes_what_the_learner_sees():
     import torch
     from torchrl.envs import GymWrapper
 
-    from spacegc_envs.wrappers.torchrl_adapter import TorchRLNPlusD, torchrl_info_reader
+    from spacegc_envs.integrations.torchrl_n_plus_d import TorchRLNPlusD, torchrl_info_reader
 
     base = InfoLog(
         RedistributionRecorder(
@@ -301,7 +301,7 @@ def test_core_package_does_not_import_learning_libraries():
 
     code = (
         "import sys, spacegc_envs.wrappers, spacegc_envs.evaluation, "
-        "spacegc_envs.wrappers.sb3_adapter, spacegc_envs.wrappers.torchrl_adapter; "
+        "spacegc_envs.integrations.sb3_n_plus_d, spacegc_envs.integrations.torchrl_n_plus_d; "
         "print(sorted(m for m in ('torch', 'stable_baselines3', 'torchrl') if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -10,7 +10,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 
 from spacegc_envs.dynamics import integrator_build_count
-from spacegc_envs.wrappers.sb3_vec_env import batched_sb3_vec_env
+from spacegc_envs.integrations.sb3_vec_env import batched_sb3_vec_env
 
 
 @pytest.mark.parametrize(

@@ -33,8 +33,8 @@ step_before(action)))``), so it also goes on the lanes of the batched vector env
 ``gymnasium.make_vec(id, num_envs, lane_wrappers=[lambda env: wrap_uncertainty(env, "EX")])``.
 
 The paper's magnitudes per scenario are in :mod:`spacegc_envs.wrappers.presets`. Reward
-redistribution (causal wrapper, the N + D form, SB3 and TorchRL adapters) is in
-:mod:`spacegc_envs.wrappers.redistribution`.
+redistribution (causal wrapper, the N + D form) is in :mod:`spacegc_envs.wrappers.redistribution`;
+its SB3 and TorchRL adapters are in :mod:`spacegc_envs.integrations`.
 """
 
 from spacegc_envs.wrappers._common import SplitStepWrapper

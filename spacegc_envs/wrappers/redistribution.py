@@ -21,7 +21,7 @@ Two forms:
   ``Isp g0 log(m_i / m_(i-1))``, which sums to the same r_o.
 * :func:`redistribute_rewards` / :func:`redistribute_episode`: the N + D form over a recorded
   episode, a pure function. :class:`RedistributionRecorder` records what it needs in each step's
-  ``info``; :mod:`spacegc_envs.wrappers.sb3_adapter` and :mod:`spacegc_envs.wrappers.torchrl_adapter`
+  ``info``; :mod:`spacegc_envs.integrations.sb3_n_plus_d` and :mod:`spacegc_envs.integrations.torchrl_n_plus_d`
   apply it inside stable-baselines3's rollout collection and to TorchRL batches.
 """
 

@@ -12,7 +12,7 @@ The output holds only the N kept steps of every episode that has finished (disca
 steps of still-running episodes never reach the loss), with the rewards redistributed and
 ``done``/``terminated`` set (and ``truncated`` cleared) at each kept step N, so a value estimator
 (GAE) stops there. An episode that started in an earlier batch is completed from the record this
-object keeps (as in :mod:`spacegc_envs.wrappers.sb3_adapter`, its steps in earlier batches were
+object keeps (as in :mod:`spacegc_envs.integrations.sb3_n_plus_d`, its steps in earlier batches were
 held back, not trained on). Keep one instance per collector.
 """
 
