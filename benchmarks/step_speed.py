@@ -1,19 +1,33 @@
 """Microseconds per ``env.step`` through ``gymnasium.make``, against the same step with scipy.
 
-    python benchmarks/step_speed.py [--steps 20000] [--scipy-steps 300]
+    python benchmarks/step_speed.py [--steps 20000] [--scipy-steps 300] [--envs ID ...]
 
 For each environment: zero-order hold, uniformly random actions drawn before timing (drawing them
-costs more than a step), resets included when an episode ends. The scipy version integrates the
-same equations (numpy right-hand side, the same terminal events as scipy event functions) with
-``solve_ivp(DOP853)`` at rtol = 1e-13, the tightest it reaches reliably, from the same states,
-and the script reports how far each integrator lands from the other, in the same run.
+costs more than a step), resets included when an episode ends.
+
+The reference is a careful scipy version of the same step: ``solve_ivp(DOP853)`` at rtol = 1e-10
+with an absolute tolerance scaled to the state (per component: 1e-10 |r0| for the positions,
+1e-10 |v0| for the velocities, 1e-10 for the mass, r0 and v0 the step's initial position and
+velocity), a right-hand side in scalar math (plain Python floats, no numpy call inside it), the
+same terminal events as scipy event functions (written in scalar math too; a landing's surface
+model is evaluated only inside the sphere that bounds the event level set, as the environment's
+staged integrators do). It integrates from the same states with the same held control, and the
+script prints how far its final state lands from the environment's (largest component difference
+over the largest state component), in the same run: it must agree to about 1e-8.
+
+The former reference (a numpy right-hand side with ``np.cross``-style vector operations and
+``np.concatenate``, rtol = 1e-13 and one absolute tolerance for all components) is reported
+alongside as "numpy RHS": it costs more per step than the careful one, so it flatters the suite.
+``--scipy-steps 0`` skips both references.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
+import sys
 import time
 
 import gymnasium as gym
@@ -23,13 +37,20 @@ from scipy.integrate import solve_ivp
 import spacegc_envs
 from spacegc_envs.scenarios import SphereEvent
 
+# The careful reference's tolerances (see the module docstring).
+CAREFUL_RTOL = 1e-10
+CAREFUL_ATOL_SCALE = 1e-10
+# The former reference's.
+NUMPY_RTOL = 1e-13
+
 
 def time_gymnasium_steps(env_id: str, n_steps: int) -> tuple[float, int]:
+    """(microseconds per ``env.step``, episodes ended) over ``n_steps`` steps."""
     env = gym.make(env_id)
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, size=(4096, *env.action_space.shape)).astype(np.float32)
     env.reset(seed=0)
-    for k in range(200):  # warm-up (and the passive checker's first-step checks)
+    for k in range(min(200, n_steps)):  # warm-up (and the passive checker's first-step checks)
         *_, terminated, truncated, _ = env.step(actions[k])
         if terminated or truncated:
             env.reset()
@@ -45,40 +66,116 @@ def time_gymnasium_steps(env_id: str, n_steps: int) -> tuple[float, int]:
 
 
 class ScipyStep:
-    """The environment's ZOH step, written with scipy: same equations, same events."""
+    """The environment's ZOH step written with scipy: the same equations and the same events.
 
-    def __init__(self, env) -> None:
-        self.env = env
+    ``careful=True``: scalar-math right-hand side and events, rtol 1e-10 and an absolute tolerance
+    scaled to the state. ``careful=False``: the former numpy right-hand side at rtol 1e-13.
+    """
+
+    def __init__(self, env, careful: bool = True) -> None:
+        self.careful = careful
         c = env.constants
         self.omega, self.c_t, self.c_m = c.omega, c.thrust_acceleration, c.mass_flow
         s = env.scenario
         length = env.units.length_m
         events = []
         if isinstance(s.event, SphereEvent):
-            radius = s.event.radius_m / length
-            target = env._target
+            radius_squared = (s.event.radius_m / length) ** 2
+            target = env.unwrapped._target
 
-            def sphere(t, y):
-                return np.sum((y[:3] - target.state_at(t)[0]) ** 2) - radius**2
+            if careful:
+
+                def sphere(t, y):
+                    x, y_, z = y[:3].tolist()
+                    tx, ty, tz = target.state_at(t)[0].tolist()
+                    return (x - tx) ** 2 + (y_ - ty) ** 2 + (z - tz) ** 2 - radius_squared
+
+            else:
+
+                def sphere(t, y):
+                    return np.sum((y[:3] - target.state_at(t)[0]) ** 2) - radius_squared
 
             events.append(sphere)
         else:
-            model, level = env.terminal_events.surface_model, env.terminal_events.surface_level_m
+            terminal = env.unwrapped.terminal_events
+            model, level = terminal.surface_model, terminal.surface_level_m
+            bound_squared = terminal.bounding_radius**2
 
-            def surface(t, y):
-                return (model.altitude(y[:3] * length) - level) / length
+            if careful:
+
+                def surface(t, y):
+                    # Outside the bounding sphere the altitude exceeds the level everywhere:
+                    # any positive value there keeps the sign, without evaluating the model.
+                    x, y_, z = y[:3].tolist()
+                    r2 = x * x + y_ * y_ + z * z
+                    if r2 > bound_squared:
+                        return r2 - bound_squared + 1.0
+                    return (float(model.altitude(y[:3] * length)) - level) / length
+
+            else:
+
+                def surface(t, y):
+                    return (model.altitude(y[:3] * length) - level) / length
 
             events.append(surface)
         if s.crash_radius_m is not None:
-            crash = s.crash_radius_m / length
-            events.append(lambda t, y: y[:3] @ y[:3] - crash**2)
-        escape = s.escape_radius_m / length
-        events.append(lambda t, y: escape**2 - y[:3] @ y[:3])
+            crash_squared = (s.crash_radius_m / length) ** 2
+            events.append(lambda t, y: self._radius_squared(y) - crash_squared)
+        escape_squared = (s.escape_radius_m / length) ** 2
+        events.append(lambda t, y: escape_squared - self._radius_squared(y))
         for event in events:
             event.terminal, event.direction = True, -1
         self.events = events
 
-    def rhs(self, t, y, throttle, direction):
+    def _radius_squared(self, y) -> float:
+        if self.careful:
+            x, y_, z = y[:3].tolist()
+            return x * x + y_ * y_ + z * z
+        return y[:3] @ y[:3]
+
+    def careful_rhs(self, throttle: float, direction):
+        """The right-hand side for one held control, in plain floats."""
+        w, w2 = self.omega, self.omega * self.omega
+        ux, uy, uz = (float(d) for d in direction)
+        c_m = self.c_m
+        thrust = self.c_t * float(throttle)
+        mass_rate = None if c_m is None else -c_m * float(throttle)
+
+        if mass_rate is None:
+
+            def rhs(t, state):
+                x, y, z, vx, vy, vz = state.tolist()
+                r2 = x * x + y * y + z * z
+                k = 1.0 / (r2 * math.sqrt(r2))
+                return [
+                    vx,
+                    vy,
+                    vz,
+                    -x * k + thrust * ux + 2.0 * w * vy + w2 * x,
+                    -y * k + thrust * uy - 2.0 * w * vx + w2 * y,
+                    -z * k + thrust * uz,
+                ]
+
+        else:
+
+            def rhs(t, state):
+                x, y, z, vx, vy, vz, m = state.tolist()
+                r2 = x * x + y * y + z * z
+                k = 1.0 / (r2 * math.sqrt(r2))
+                a = thrust / m
+                return [
+                    vx,
+                    vy,
+                    vz,
+                    -x * k + a * ux + 2.0 * w * vy + w2 * x,
+                    -y * k + a * uy - 2.0 * w * vx + w2 * y,
+                    -z * k + a * uz,
+                    mass_rate,
+                ]
+
+        return rhs
+
+    def numpy_rhs(self, t, y, throttle, direction):
         r, v = y[:3], y[3:6]
         w = self.omega
         mass = y[6] if self.c_m is not None else 1.0
@@ -89,64 +186,85 @@ class ScipyStep:
         return out if self.c_m is None else np.append(out, -self.c_m * throttle)
 
     def step(self, state, t0, t1, throttle, direction):
+        """The state at ``t1`` (or at the first terminal event) from ``state`` at ``t0``."""
+        if self.careful:
+            atol = np.empty_like(state)
+            atol[:3] = CAREFUL_ATOL_SCALE * math.sqrt(float(state[:3] @ state[:3]))
+            atol[3:6] = CAREFUL_ATOL_SCALE * math.sqrt(float(state[3:6] @ state[3:6]))
+            atol[6:] = CAREFUL_ATOL_SCALE
+            fun, rtol = self.careful_rhs(throttle, direction), CAREFUL_RTOL
+        else:
+            direction = np.asarray(direction, dtype=float)
+
+            def fun(t, y):
+                return self.numpy_rhs(t, y, throttle, direction)
+
+            rtol, atol = NUMPY_RTOL, NUMPY_RTOL * np.abs(state).max()
         solution = solve_ivp(
-            lambda t, y: self.rhs(t, y, throttle, direction),
-            (t0, t1),
-            state,
-            method="DOP853",
-            rtol=1e-13,
-            atol=1e-13 * np.abs(state).max(),
-            events=self.events,
+            fun, (t0, t1), state, method="DOP853", rtol=rtol, atol=atol, events=self.events
         )
         return solution.y[:, -1], solution.t[-1]
 
 
-def compare_with_scipy(env_id: str, n_steps: int) -> tuple[float, float]:
-    """(microseconds per scipy step, max relative state difference to heyoka's step)."""
+def compare_with_scipy(env_id: str, n_steps: int) -> dict[str, tuple[float, float]]:
+    """For the careful and the numpy reference: (microseconds per scipy step, largest relative
+    difference of its final state to the environment's), over the same ``n_steps`` steps."""
     env = gym.make(env_id).unwrapped
-    scipy_step = ScipyStep(env)
+    references = {"careful": ScipyStep(env, careful=True), "numpy": ScipyStep(env, careful=False)}
+    elapsed = dict.fromkeys(references, 0.0)
+    worst = dict.fromkeys(references, 0.0)
     rng = np.random.default_rng(0)
     env.reset(seed=0)
-    elapsed, worst, done = 0.0, 0.0, 0
-    while done < n_steps:
+    for _ in range(n_steps):
         action = rng.uniform(-1, 1, size=env.action_space.shape).astype(np.float32)
-        state, t0 = env._state.copy(), env._integrator.time
+        state, t0 = np.array(env._integrator.state), env._integrator.time
         t1 = min(t0 + env._step_interval, env._time_limit)
-        env._control.apply(np.asarray(action, dtype=float), t1 - t0)
-        throttle, direction = float(env._pars[0]), np.array(env._pars[1:4])
-        start = time.perf_counter()
-        y, _ = scipy_step.step(state, t0, t1, throttle, direction)
-        elapsed += time.perf_counter() - start
         _, _, terminated, truncated, _ = env.step(action)
-        worst = max(worst, float(np.max(np.abs(y - env._state)) / np.abs(env._state).max()))
-        done += 1
+        # The control the step held (zero-order hold: throttle, then the direction).
+        pars = np.array(env._integrator.pars)
+        throttle, direction = float(pars[0]), pars[1:4].copy()
+        final = np.array(env._integrator.state)
+        for name, reference in references.items():
+            start = time.perf_counter()
+            y, _ = reference.step(state, t0, t1, throttle, direction)
+            elapsed[name] += time.perf_counter() - start
+            difference = float(np.max(np.abs(y - final)) / np.abs(final).max())
+            worst[name] = max(worst[name], difference)
         if terminated or truncated:
             env.reset()
-    return elapsed / n_steps * 1e6, worst
+    return {name: (elapsed[name] / n_steps * 1e6, worst[name]) for name in references}
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=20_000)
-    parser.add_argument("--scipy-steps", type=int, default=300)
-    args = parser.parse_args()
+    parser.add_argument("--scipy-steps", type=int, default=300, help="0: no scipy reference")
+    parser.add_argument("--envs", nargs="*", default=None, help="default: all four")
+    args = parser.parse_args(argv)
+    if args.steps < 1 or args.scipy_steps < 0:
+        parser.error("--steps must be positive and --scipy-steps non-negative")
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.processor() or '?'}; "
         f"Python {platform.python_version()}; numpy {np.__version__}; gymnasium {gym.__version__}"
     )
+    arguments = " ".join(sys.argv[1:] if argv is None else argv)
+    print(f"command: python benchmarks/step_speed.py {arguments}\n")
     print(
-        f"command: python benchmarks/step_speed.py --steps {args.steps} --scipy-steps {args.scipy_steps}\n"
+        "| environment | us/step (gymnasium.make) | episodes | us/step scipy careful | ratio "
+        "| max rel. diff careful | us/step scipy numpy RHS | ratio numpy RHS | "
+        "max rel. diff numpy RHS |"
     )
-    print(
-        "| environment | us/step (gymnasium.make) | episodes | us/step scipy DOP853 | ratio | max rel. diff |"
-    )
-    print("|---|---|---|---|---|---|")
-    for env_id in spacegc_envs.env_ids():
+    print("|---|---|---|---|---|---|---|---|---|")
+    for env_id in args.envs or spacegc_envs.env_ids():
         ours, episodes = time_gymnasium_steps(env_id, args.steps)
-        theirs, difference = compare_with_scipy(env_id, args.scipy_steps)
-        print(
-            f"| {env_id} | {ours:.2f} | {episodes} | {theirs:.1f} | {theirs / ours:.0f} | {difference:.1e} |"
-        )
+        cells = ["-"] * 6
+        if args.scipy_steps:
+            figures = compare_with_scipy(env_id, args.scipy_steps)
+            cells = []
+            for name in ("careful", "numpy"):
+                theirs, difference = figures[name]
+                cells += [f"{theirs:.1f}", f"{theirs / ours:.1f}", f"{difference:.1e}"]
+        print(f"| {env_id} | {ours:.2f} | {episodes} | {' | '.join(cells)} |", flush=True)
 
 
 if __name__ == "__main__":
