@@ -3,12 +3,16 @@
     python baselines/bc.py --scenario psyche --count 5000 --epochs 300 --out runs/bc_psyche
     python baselines/bc.py --quick                         # small data, few epochs: the pipeline
 
+Writes under ``./runs`` by default (``--out``; ``runs/`` is git-ignored). ``--quick`` runs the
+whole pipeline (data, training, one integrated episode) in about half a minute on a 2-core CPU.
+
 The examples come from our own indirect solutions (``spacegc_envs.expert``): ``--data DIR`` reuses
 a dataset made by ``spacegc-envs generate``, otherwise one is generated (``--count`` trajectories
 per bundle). The network is the paper's BC G&CNET (3 x 32 sine hidden layers, tanh output, the
 environments' action meaning), trained with Adam (lr 5e-5, batch 4096, 80/20 split, learning rate
 x 0.9 after 10 epochs without validation improvement) on the loss
-``(throttle - throttle*)^2 + (1 - cos(u, u*))`` (SPEC: the paper's cosine term has a typo).
+``(throttle - throttle*)^2 + (1 - cos(u, u*))`` (the paper prints the cosine term with a typo:
+see docs/deviations.md).
 The trained network is saved for ``spacegc-envs evaluate --policy gcnet:PATH`` and flown once
 inside the dynamics (integrated mode) from the nominal start.
 """
@@ -51,25 +55,40 @@ def bc_loss(outputs: torch.Tensor, targets: torch.Tensor, fuel_optimal: bool) ->
     return (throttle_error + 1.0 - cosine).mean()
 
 
+def epoch_batches(train_indices: torch.Tensor, batch_size: int):
+    """One epoch's shuffled minibatches of ``train_indices``, as index tensors.
+
+    The same batches, from the same draws of torch's global generator, as a shuffling
+    ``DataLoader`` over the training subset gives (it draws a base seed, then its sampler's seed),
+    without its per-sample indexing and collation, which cost most of a quick run's time.
+    """
+    torch.empty((), dtype=torch.int64).random_()  # the DataLoader's base seed (unused here)
+    generator = torch.Generator()
+    generator.manual_seed(int(torch.empty((), dtype=torch.int64).random_().item()))
+    order = torch.randperm(len(train_indices), generator=generator)
+    return train_indices[order].split(batch_size)
+
+
 def train(dataset, network: GCNet, epochs: int, lr: float, batch_size: int, seed: int):
     torch.manual_seed(seed)
     module = network.torch_module(network.initial_parameters(seed)).float()
     n_valid = max(1, len(dataset) // 5)
-    train_set, valid_set = torch.utils.data.random_split(
-        dataset, [len(dataset) - n_valid, n_valid], generator=torch.Generator().manual_seed(seed)
+    # The 80/20 split of torch.utils.data.random_split with this generator.
+    indices = torch.randperm(len(dataset), generator=torch.Generator().manual_seed(seed))
+    train_indices, valid_indices = (
+        indices[: len(dataset) - n_valid],
+        indices[len(dataset) - n_valid :],
     )
-    loader = torch.utils.data.DataLoader(train_set, batch_size=batch_size, shuffle=True)
-    valid_x, valid_y = (
-        torch.stack(t) for t in zip(*[valid_set[i] for i in range(len(valid_set))], strict=True)
-    )
+    states, targets = dataset.states, dataset.targets
+    valid_x, valid_y = states[valid_indices], targets[valid_indices]
     optimizer = torch.optim.Adam(module.parameters(), lr=lr)
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=0.9, patience=10)
     fuel = network.n_outputs == 4
     best, best_state = float("inf"), None
     for epoch in range(epochs):
-        for x, y in loader:
+        for batch in epoch_batches(train_indices, batch_size):
             optimizer.zero_grad()
-            loss = bc_loss(module(x), y, fuel)
+            loss = bc_loss(module(states[batch]), targets[batch], fuel)
             loss.backward()
             optimizer.step()
         with torch.no_grad():
@@ -94,7 +113,12 @@ def main() -> None:
     parser.add_argument("--lr", type=float, default=5e-5)
     parser.add_argument("--batch-size", type=int, default=4096)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path("runs/bc"))
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/bc"),
+        help="output directory (default runs/bc; runs/ is git-ignored)",
+    )
     parser.add_argument(
         "--quick", action="store_true", help="200 trajectories per bundle, 20 epochs"
     )
