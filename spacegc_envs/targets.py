@@ -19,9 +19,15 @@ class FixedTarget:
     def __init__(self, position, velocity) -> None:
         self.position = np.array(position, dtype=float)
         self.velocity = np.array(velocity, dtype=float)
+        self._position = tuple(self.position.tolist())
+        self._velocity = tuple(self.velocity.tolist())
 
     def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         return self.position, self.velocity
+
+    def errors(self, state, t: float) -> tuple[float, float]:
+        """``(|r - r_T|, |v - v_T|)`` of a state (a sequence of floats) at time ``t``."""
+        return _errors(state, self._position, self._velocity)
 
     def position_expression(self, time: hy.expression) -> tuple[hy.expression, ...]:
         return tuple(hy.expression(float(c)) for c in self.position)
@@ -57,6 +63,7 @@ class KeplerTarget:
         self.mean_anomaly_0 = e0 - e * math.sin(e0)
         self.p_hat = p_hat
         self.q_hat = q_hat
+        self._p, self._q = tuple(p_hat.tolist()), tuple(q_hat.tolist())
         self._b = b
 
     def _eccentric_anomaly(self, t: float) -> float:
@@ -72,12 +79,24 @@ class KeplerTarget:
         return big_e
 
     def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        position, velocity = self._perifocal_state(t)
+        return np.array(position), np.array(velocity)
+
+    def errors(self, state, t: float) -> tuple[float, float]:
+        """``(|r - r_T(t)|, |v - v_T(t)|)`` of a state (a sequence of floats) at time ``t``."""
+        return _errors(state, *self._perifocal_state(t))
+
+    def _perifocal_state(self, t: float) -> tuple[list[float], list[float]]:
+        # Scalar arithmetic: this runs at every environment step, for the info's errors.
         big_e = self._eccentric_anomaly(t)
         a, e, b = self.semi_major_axis, self.eccentricity, self._b
         cos_e, sin_e = math.cos(big_e), math.sin(big_e)
         edot = self.mean_motion / (1.0 - e * cos_e)
-        position = a * (cos_e - e) * self.p_hat + b * sin_e * self.q_hat
-        velocity = -a * sin_e * edot * self.p_hat + b * cos_e * edot * self.q_hat
+        along_p, along_q = a * (cos_e - e), b * sin_e
+        speed_p, speed_q = -a * sin_e * edot, b * cos_e * edot
+        p, q = self._p, self._q
+        position = [along_p * p[k] + along_q * q[k] for k in range(3)]
+        velocity = [speed_p * p[k] + speed_q * q[k] for k in range(3)]
         return position, velocity
 
     def position_expression(self, time: hy.expression) -> tuple[hy.expression, ...]:
@@ -89,6 +108,12 @@ class KeplerTarget:
         return tuple(
             along_p * float(self.p_hat[k]) + along_q * float(self.q_hat[k]) for k in range(3)
         )
+
+
+def _errors(state, position, velocity) -> tuple[float, float]:
+    dx, dy, dz = state[0] - position[0], state[1] - position[1], state[2] - position[2]
+    du, dv, dw = state[3] - velocity[0], state[4] - velocity[1], state[5] - velocity[2]
+    return math.sqrt(dx * dx + dy * dy + dz * dz), math.sqrt(du * du + dv * dv + dw * dw)
 
 
 def make_target(motion: str, position, velocity) -> FixedTarget | KeplerTarget:

@@ -48,9 +48,11 @@ from gymnasium.vector.utils import batch_space
 
 from spacegc_envs.envs.control_modes import IntegratedPolicy
 from spacegc_envs.envs.scenario_envs import Comet67PEnv, EarthMarsEnv, GTOC11Env, PsycheEnv
-from spacegc_envs.envs.spacecraft_env import SpacecraftGuidanceEnv
+from spacegc_envs.envs.spacecraft_env import STEP_INFO_KEYS, SpacecraftGuidanceEnv
 
 _TIME_LIMIT = int(hy.taylor_outcome.time_limit)
+_STEP_LIMIT = int(hy.taylor_outcome.step_limit)
+_STEP_INFO_KEY_SET = frozenset(STEP_INFO_KEYS)
 # A lane that stopped at one of its step boundaries because another lane's terminal event fired.
 _STOPPED_FOR_ANOTHER_LANE = int(hy.taylor_outcome.success)
 # Propagation calls per step before giving up (each call advances every running lane by at least
@@ -62,6 +64,8 @@ class BatchLane:
     """Lane ``index`` of a batch integrator, standing in for a sub-environment's scalar stage-0
     integrator: ``state`` and ``pars`` are views of the lane's column, so the sub-environment
     reads and writes the batch integrator directly and nothing is copied per step."""
+
+    continuous_output = False
 
     def __init__(self, batch, index: int) -> None:
         self._batch, self._index = batch, index
@@ -84,29 +88,35 @@ class BatchLane:
     def reset_cooldowns(self) -> None:
         self._batch.reset_cooldowns(self._index)
 
-    def propagate_until(self, t: float) -> tuple[int]:
+    def propagate_until(self, t: float, max_steps: int) -> tuple[int]:
         """Integrate this lane alone (the others held where they are) to ``t``: when a landing's
         lane comes back from the near-surface stage within a step, or a sub-environment is
         stepped on its own."""
         targets = np.array(self._times)
         targets[self._index] = t
-        return (propagate_lanes(self._batch, [self._index], targets)[self._index],)
+        return (propagate_lanes(self._batch, [self._index], targets, max_steps)[self._index],)
 
 
-def propagate_lanes(batch, lanes: list[int], targets: np.ndarray) -> dict[int, int]:
+def propagate_lanes(batch, lanes: list[int], targets: np.ndarray, max_steps: int) -> dict[int, int]:
     """Integrate ``lanes`` of ``batch`` to their ``targets`` (the other lanes' targets must be
-    their current times, so they stay put); the heyoka outcome of each lane. ``targets`` is
+    their current times, so they stay put), each in at most ``max_steps`` Taylor steps; the heyoka
+    outcome of each lane (``step_limit`` for one that ran out of steps). ``targets`` is
     modified."""
     outcomes: dict[int, int] = {}
     running, times = lanes, batch.time
+    steps_taken = dict.fromkeys(lanes, 0)
     for _ in range(_MAX_PROPAGATION_CALLS):
         if not running:
             return outcomes
-        batch.propagate_until(targets)
+        # The lane with the fewest steps left bounds the call; the others resume in the next.
+        batch.propagate_until(targets, max_steps=max_steps - max(steps_taken[i] for i in running))
         results = batch.propagate_res
         still_running = []
         for i in running:
             outcome = int(results[i][0])
+            steps_taken[i] += int(results[i][3])
+            if outcome == _STEP_LIMIT and steps_taken[i] < max_steps:
+                outcome = _STOPPED_FOR_ANOTHER_LANE
             if outcome == _STOPPED_FOR_ANOTHER_LANE:
                 still_running.append(i)
             else:
@@ -158,6 +168,7 @@ class BatchedVectorEnv(VectorEnv):
         first = self._bases[0]
         self.num_envs = num_envs
         self.render_mode = first.render_mode
+        self._taylor_step_limit = first._taylor_step_limit
         self.single_observation_space = self.envs[0].observation_space
         self.single_action_space = self.envs[0].action_space
         self.observation_space = batch_space(self.single_observation_space, num_envs)
@@ -262,10 +273,10 @@ class BatchedVectorEnv(VectorEnv):
         targets = self._times.copy()
         for i in in_batch:
             targets[i] = starts[i][1]
-        outcomes = propagate_lanes(batch, in_batch, targets)
+        outcomes = propagate_lanes(batch, in_batch, targets, self._taylor_step_limit)
         results = [(i, envs[i]._finish_step(starts[i], outcomes[i])) for i in in_batch]
         for i in alone:
-            outcome = int(envs[i]._integrator.propagate_until(starts[i][1])[0])
+            outcome = envs[i]._propagate(starts[i][1])
             results.append((i, envs[i]._finish_step(starts[i], outcome)))
 
         finals = []
@@ -295,14 +306,17 @@ class BatchedVectorEnv(VectorEnv):
 
     def _merge_infos(self, infos: dict, lane_infos: list) -> dict:
         """Gymnasium's vector ``info`` layout (arrays and ``_key`` masks) from per-lane infos,
-        with a fast path for the common mid-episode step (only ``time_of_flight_s``)."""
-        if not infos and all(info.keys() == {"time_of_flight_s"} for _, info in lane_infos):
-            times = np.zeros(self.num_envs)
+        with a fast path for the common mid-episode step (only the :data:`STEP_INFO_KEYS`)."""
+        if not infos and all(info.keys() == _STEP_INFO_KEY_SET for _, info in lane_infos):
             mask = np.zeros(self.num_envs, dtype=bool)
+            values = np.zeros((len(STEP_INFO_KEYS), self.num_envs))
             for i, info in lane_infos:
-                times[i] = info["time_of_flight_s"]
+                values[:, i] = list(info.values())
                 mask[i] = True
-            return {"time_of_flight_s": times, "_time_of_flight_s": mask}
+            merged = {}
+            for key, row in zip(STEP_INFO_KEYS, values, strict=True):
+                merged[key], merged[f"_{key}"] = row, mask.copy()
+            return merged
         for i, info in lane_infos:
             infos = self._add_info(infos, info, i)
         return infos

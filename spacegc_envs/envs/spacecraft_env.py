@@ -29,6 +29,20 @@ from spacegc_envs.targets import scenario_target
 
 # heyoka reports a terminal event i as the outcome -1 - i; its named outcomes are all below this.
 _TIME_LIMIT = int(hy.taylor_outcome.time_limit)
+_STEP_LIMIT = int(hy.taylor_outcome.step_limit)
+# The outcome of an environment step whose integration took ``integrator_step_limit`` Taylor
+# steps without reaching the step's end: the episode is truncated there, so that no step can
+# take unbounded time (a stiff or singular right-hand side, a grazing trajectory).
+INTEGRATION_STEP_LIMIT = "integration_step_limit"
+DEFAULT_INTEGRATOR_STEP_LIMIT = 10_000
+# The ``info`` keys of every step; the episode's last step adds the others (``_final_info``).
+STEP_INFO_KEYS = (
+    "time_of_flight_s",
+    "position_error_m",
+    "velocity_error_m_s",
+    "mass_kg",
+    "final_mass_fraction",
+)
 # Residual slack for position convergence on a sphere event, whose residual equals c_r by design.
 SPHERE_EVENT_SLACK = 1e-9
 # Integrators built in this process, by everything that determines them (scenario, control mode,
@@ -74,6 +88,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         observation_dtype: type = np.float32,
         integrator_tolerance: float | None = None,
         integrator_compact_mode: bool | None = None,
+        integrator_step_limit: int = DEFAULT_INTEGRATOR_STEP_LIMIT,
         **scenario_options: Any,
     ) -> None:
         if scenario is None:
@@ -89,6 +104,15 @@ class SpacecraftGuidanceEnv(gym.Env):
         dtype = np.dtype(observation_dtype)
         if dtype.kind != "f":
             raise ValueError(f"observation_dtype must be a floating type, got {dtype}")
+        if (
+            not isinstance(integrator_step_limit, int)
+            or isinstance(integrator_step_limit, bool)
+            or integrator_step_limit < 1
+        ):
+            raise ValueError(
+                f"integrator_step_limit must be a positive int, got {integrator_step_limit!r}"
+            )
+        self._taylor_step_limit = integrator_step_limit
         self.render_mode = render_mode
         self.control_mode = control_mode
 
@@ -178,8 +202,23 @@ class SpacecraftGuidanceEnv(gym.Env):
 
     def step(self, action):
         start = self._begin_step(action)
-        outcome = int(self._integrator.propagate_until(start[1])[0])
-        return self._finish_step(start, outcome)
+        return self._finish_step(start, self._propagate(start[1]))
+
+    def _propagate(self, t: float) -> int:
+        """Integrate the active stage to ``t`` (at most ``integrator_step_limit`` Taylor steps);
+        heyoka's outcome. When rendering, the path in between is kept, sampled densely."""
+        integrator = self._integrator
+        # A batched vector env's lane has no continuous output: its path is kept per step only.
+        if self.render_mode is None or not getattr(integrator, "continuous_output", True):
+            return int(integrator.propagate_until(t, max_steps=self._taylor_step_limit)[0])
+        t0 = integrator.time
+        result = integrator.propagate_until(t, max_steps=self._taylor_step_limit, c_output=True)
+        if result[4] is not None and integrator.time > t0:
+            # Eight points per Taylor step: smooth at any zoom of the figure.
+            count = min(8 * max(int(result[3]), 1), 512)
+            times = np.linspace(t0, integrator.time, count + 1)[1:-1]
+            self._trajectory.extend(result[4](times))
+        return int(result[0])
 
     # The three parts of a step, so that the batched vector environment can integrate many
     # environments' first part in one SIMD integrator (envs/batched_vector_env.py).
@@ -212,7 +251,7 @@ class SpacecraftGuidanceEnv(gym.Env):
             self._trajectory.append(self._state.copy())
         observation = self._observation()
         if end is None:
-            return observation, reward, False, False, {"time_of_flight_s": t1 * self.units.time_s}
+            return observation, reward, False, False, self._step_info(t1)
         self._needs_reset = True
         info = self._final_info(end, t1)
         reward += info["terminal_reward"]
@@ -334,6 +373,8 @@ class SpacecraftGuidanceEnv(gym.Env):
         while True:
             if outcome == _TIME_LIMIT:
                 return None
+            if outcome == _STEP_LIMIT:
+                return INTEGRATION_STEP_LIMIT
             outcomes = self.terminal_events.stages[self._stage].outcomes
             if not -len(outcomes) <= outcome < 0:
                 raise RuntimeError(
@@ -346,7 +387,7 @@ class SpacecraftGuidanceEnv(gym.Env):
                 return name
             stage = int(name.removeprefix(STAGE_SWITCH_PREFIX))
             self._enter_stage(stage, self._integrator.time, self._state)
-            outcome = int(self._integrator.propagate_until(t_next)[0])
+            outcome = self._propagate(t_next)
 
     def _enter_stage(self, stage: int, t: float, state: np.ndarray) -> None:
         """Make ``stage``'s integrator the active one, at time ``t`` and ``state``."""
@@ -376,27 +417,29 @@ class SpacecraftGuidanceEnv(gym.Env):
             return "step_limit"
         return None
 
-    def _final_info(self, outcome: str, t: float) -> dict[str, Any]:
-        s, u = self.scenario, self.units
-        position, velocity = self._state[:3], self._state[3:6]
-        target_r, target_v = self._target.state_at(t)
-        e_r = float(np.linalg.norm(position - target_r)) * u.length_m
-        e_v = float(np.linalg.norm(velocity - target_v)) * u.velocity_m_s
-        mass_kg = float(self._state[6]) * u.mass_kg if self._fuel_optimal else u.mass_kg
-        slack = 1.0 + SPHERE_EVENT_SLACK
-        converged_position = e_r <= s.convergence_position_m * slack
-        info: dict[str, Any] = {
-            "outcome": outcome,
+    def _step_info(self, t: float) -> dict[str, Any]:
+        """The ``info`` of every step (:data:`STEP_INFO_KEYS`): enough to score an episode that
+        something outside the environment truncates (``TimeLimit``, a training loop)."""
+        u, state = self.units, self._state.tolist()
+        e_r, e_v = self._target.errors(state, t)
+        mass_fraction = state[6] if self._fuel_optimal else 1.0
+        return {
             "time_of_flight_s": t * u.time_s,
-            "steps": self._steps,
-            "position_error_m": e_r,
-            "velocity_error_m_s": e_v,
-            "mass_kg": mass_kg,
-            "mass_used_kg": s.mass_kg - mass_kg,
-            "final_mass_fraction": mass_kg / s.mass_kg,
-            "converged_position": converged_position,
-            "converged": converged_position and e_v <= s.convergence_velocity_m_s,
+            "position_error_m": e_r * u.length_m,
+            "velocity_error_m_s": e_v * u.velocity_m_s,
+            "mass_kg": mass_fraction * u.mass_kg,
+            "final_mass_fraction": mass_fraction * u.mass_kg / self.scenario.mass_kg,
         }
+
+    def _final_info(self, outcome: str, t: float) -> dict[str, Any]:
+        s = self.scenario
+        position, velocity = self._state[:3], self._state[3:6]
+        info: dict[str, Any] = {"outcome": outcome, "steps": self._steps, **self._step_info(t)}
+        e_r, e_v, mass_kg = info["position_error_m"], info["velocity_error_m_s"], info["mass_kg"]
+        converged_position = e_r <= s.convergence_position_m * (1.0 + SPHERE_EVENT_SLACK)
+        info["mass_used_kg"] = s.mass_kg - mass_kg
+        info["converged_position"] = converged_position
+        info["converged"] = converged_position and e_v <= s.convergence_velocity_m_s
         if self._fuel_optimal:
             lambert = fuel_optimal_terminal_reward(
                 s, self._target, t, position.copy(), velocity.copy(), mass_kg
