@@ -56,3 +56,47 @@ def test_example_runs(example, tmp_path):
     )
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.strip()
+
+
+def test_licence_is_the_gpl_3_that_pyproject_declares():
+    licence = (ROOT / "LICENSE").read_text()
+    assert licence.lstrip().startswith("GNU GENERAL PUBLIC LICENSE\n")
+    assert "Version 3, 29 June 2007" in licence.splitlines()[1]
+    assert "END OF TERMS AND CONDITIONS" in licence
+    assert "How to Apply These Terms to Your New Programs" in licence
+    assert len(licence) > 30000, "not the full text"
+    assert re.search(r'^license = "GPL-3\.0-or-later"$', pyproject_text(), re.M)
+
+
+def pyproject_text() -> str:
+    return (ROOT / "pyproject.toml").read_text()
+
+
+def cff_top_level(text: str) -> dict[str, str]:
+    """The top-level ``key: value`` lines of a CITATION.cff (no YAML parser needed)."""
+    keys = {}
+    for line in text.splitlines():
+        match = re.match(r"^([A-Za-z][\w-]*):\s*(.*?)\s*$", line)
+        if match:
+            assert match.group(1) not in keys, f"duplicate key {match.group(1)}"
+            keys[match.group(1)] = match.group(2).strip("\"'")
+    return keys
+
+
+def test_citation_cff_cites_the_suite_and_the_paper():
+    text = (ROOT / "CITATION.cff").read_text()
+    assert "\t" not in text
+    keys = cff_top_level(text)
+    assert {"cff-version", "message", "title", "authors", "version", "license"} <= set(keys)
+    assert keys["cff-version"] == "1.2.0"
+    version = re.search(r'^version = "(.+)"$', pyproject_text(), re.M).group(1)
+    assert keys["version"] == version
+    assert keys["license"] == "GPL-3.0-or-later"
+    assert "spacegc-envs developers" in text.split("\nversion:")[0]
+    paper = text.split("\nreferences:\n", 1)[1] if "references" in keys else ""
+    if not paper:
+        paper = text.split("\npreferred-citation:\n", 1)[1]
+    title = "Comparing Behavioural Cloning and Reinforcement Learning for Spacecraft Guidance"
+    assert title + " and Control Networks" in paper
+    for family, given in (("Holt", "Harry"), ("Origer", "Sebastien"), ("Izzo", "Dario")):
+        assert re.search(rf"family-names: {family}\n\s+given-names: {given}\n", paper)
