@@ -17,10 +17,18 @@ not timed).
 Cold construction compiles into an empty, temporary heyoka disk cache (the user's cache is left
 alone); "cached" is a second construction in a fresh process, which finds the disk cache. The
 scipy version integrates the same closed loop (numpy network, held perturbation) with
-``solve_ivp(DOP853, rtol=1e-12)`` from the same states, step by step.
+``solve_ivp(DOP853, rtol=1e-12)`` and an absolute tolerance scaled to the state (per component:
+1e-12 |r0| for the positions, 1e-12 |v0| for the velocities, 1e-12 for the mass) from the same
+states, step by step; its right-hand side is careful: the network is numpy (three matrix
+products), everything else scalar math on plain floats.
 
 "scipy xN" integrates the N lanes as one stacked system (one numpy network call per right-hand
 side for all lanes, a common step size), the fair reference for the batched env.
+
+"scipy rel. diff" (and "scipy xN rel. diff") is the largest relative difference (largest
+component difference over the largest state component) between scipy's state at the end of a
+step and the environment's, over the steps timed that neither end nor reset an episode: the
+check that both integrate the same system.
 
 "deviation" is the largest relative difference, over one whole episode of the same noisy
 actions, between the states at the default tolerance and at machine epsilon (denominators floored
@@ -30,6 +38,7 @@ at 1e-3 non-dimensional units).
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import subprocess
@@ -40,6 +49,9 @@ import time
 import numpy as np
 
 MACHINE_EPSILON = float(np.finfo(float).eps)
+# The scipy reference's tolerances: rtol, and atol scaled to the state (see state_scaled_atol).
+SCIPY_RTOL = 1e-12
+SCIPY_ATOL_SCALE = 1e-12
 
 CONSTRUCT = """
 import sys, time
@@ -161,29 +173,52 @@ def default_tolerance_deviation(env_id: str, max_steps: int = 1000) -> float:
 
 
 def numpy_closed_loop(env, lanes: int):
-    """The closed loop with the held perturbation and a numpy network: for one state (written
-    for 1-D arrays, the fastest numpy form) or for ``lanes`` stacked states of shape (N, n)."""
+    """The closed loop with the held perturbation and a numpy network: for one state or for
+    ``lanes`` stacked states of shape (N, n).
+
+    The one-state form is careful: only the network is numpy (three 32-wide matrix products);
+    the rest of the right-hand side (tanh, throttle, direction, gravity, the rotating frame's
+    Coriolis and centrifugal terms, the mass flow) is scalar math on plain floats. The stacked
+    form is numpy throughout (one call per operation for all lanes).
+    """
     net, flat, c = env._control.network, env.network_parameters(), env.constants
     layers = net.unflatten(flat)
+    forward = net.numpy_forward_layers
     fuel = env._fuel_optimal
     n = c.dimension
+    w, w2, c_t = c.omega, c.omega * c.omega, c.thrust_acceleration
+    mass_flow = c.mass_flow
 
     def rhs_one(t, s, delta):
-        out = np.tanh(net.numpy_forward_layers(s, layers, pre_activation=True) + delta[0])
-        throttle = (out[0] + 1) / 2 if fuel else 1.0
-        direction = out[1:] if fuel else out
-        direction = direction / np.linalg.norm(direction)
-        r, v = s[:3], s[3:6]
-        mass = s[6] if fuel else 1.0
-        a = -r / (r @ r) ** 1.5 + c.thrust_acceleration * throttle / mass * direction
-        a[0] += 2 * c.omega * v[1] + c.omega**2 * r[0]
-        a[1] += -2 * c.omega * v[0] + c.omega**2 * r[1]
-        out = np.concatenate([v, a])
-        return out if not fuel else np.append(out, -c.mass_flow * throttle)
+        z = forward(s, layers, pre_activation=True).tolist()
+        if fuel:
+            a0, dx, dy, dz = (math.tanh(zk + dk) for zk, dk in zip(z, delta, strict=True))
+            throttle = 0.5 * (a0 + 1.0)
+        else:
+            dx, dy, dz = (math.tanh(zk + dk) for zk, dk in zip(z, delta, strict=True))
+            throttle = 1.0
+        if fuel:
+            x, y, z_, vx, vy, vz, m = s.tolist()
+        else:
+            (x, y, z_, vx, vy, vz), m = s.tolist(), 1.0
+        thrust = c_t * throttle / (m * math.sqrt(dx * dx + dy * dy + dz * dz))
+        r2 = x * x + y * y + z_ * z_
+        k = 1.0 / (r2 * math.sqrt(r2))
+        out = [
+            vx,
+            vy,
+            vz,
+            -x * k + thrust * dx + 2.0 * w * vy + w2 * x,
+            -y * k + thrust * dy - 2.0 * w * vx + w2 * y,
+            -z_ * k + thrust * dz,
+        ]
+        if fuel:
+            out.append(-mass_flow * throttle)
+        return out
 
     def rhs_stacked(t, y, delta):
         s = y.reshape(-1, n)
-        out = np.tanh(net.numpy_forward_layers(s, layers, pre_activation=True) + delta)
+        out = np.tanh(forward(s, layers, pre_activation=True) + delta)
         throttle = (out[:, :1] + 1) / 2 if fuel else 1.0
         direction = out[:, 1:] if fuel else out
         direction = direction / np.linalg.norm(direction, axis=1, keepdims=True)
@@ -199,34 +234,54 @@ def numpy_closed_loop(env, lanes: int):
     return rhs_one if lanes == 1 else rhs_stacked
 
 
-def time_scipy_steps(env_id: str, n_steps: int, num_envs: int = 1) -> float:
-    """Microseconds per environment step with scipy; ``num_envs`` > 1 integrates that many
-    lanes of the batched vector env as one stacked system (one numpy network call per
-    right-hand side for all lanes), the fair reference for the batched env."""
+def state_scaled_atol(states: np.ndarray) -> np.ndarray:
+    """Per component of each (N, n) state: SCIPY_ATOL_SCALE times |r0| for the positions, |v0|
+    for the velocities, 1 for the mass; flattened like the stacked state."""
+    atol = np.empty_like(states)
+    atol[:, :3] = np.linalg.norm(states[:, :3], axis=1, keepdims=True)
+    atol[:, 3:6] = np.linalg.norm(states[:, 3:6], axis=1, keepdims=True)
+    atol[:, 6:] = 1.0
+    return SCIPY_ATOL_SCALE * atol.ravel()
+
+
+def time_scipy_steps(env_id: str, n_steps: int, num_envs: int = 1) -> tuple[float, float]:
+    """(microseconds per environment step with scipy, largest relative difference of its final
+    states to the environment's); ``num_envs`` > 1 integrates that many lanes of the batched
+    vector env as one stacked system (one numpy network call per right-hand side for all
+    lanes), the fair reference for the batched env. The difference is over the lanes' steps
+    that neither end an episode (an event or the time limit cuts them short) nor reset one."""
     import gymnasium as gym
     from scipy.integrate import solve_ivp
 
     vector = gym.make_vec(env_id, num_envs=num_envs, control_mode="integrated")
     first = vector.envs[0]
     rhs = numpy_closed_loop(first, num_envs)
+    # The environments fly the network's mean: the held perturbation is zero.
+    delta = [0.0] * first._action_dim if num_envs == 1 else np.zeros((num_envs, first._action_dim))
     vector.reset(seed=0)
-    elapsed = 0.0
+    elapsed, worst = 0.0, 0.0
+    resetting = np.zeros(num_envs, dtype=bool)
     for _ in range(n_steps):
         states = np.array([env._state for env in vector.envs])
-        delta = np.zeros((num_envs, first._action_dim))
         start = time.perf_counter()
-        solve_ivp(
+        solution = solve_ivp(
             rhs,
             (0.0, first._step_interval),
             states.ravel(),
             method="DOP853",
-            rtol=1e-12,
-            atol=1e-14,
+            rtol=SCIPY_RTOL,
+            atol=state_scaled_atol(states),
             args=(delta,),
         )
         elapsed += time.perf_counter() - start
-        vector.step(np.array(vector.call("network_action")))
-    return elapsed / (n_steps * num_envs) * 1e6
+        _, _, terminated, truncated, _ = vector.step(np.array(vector.call("network_action")))
+        ours = np.array([env._state for env in vector.envs])
+        theirs = solution.y[:, -1].reshape(ours.shape)
+        for lane in np.flatnonzero(~(terminated | truncated | resetting)):
+            difference = np.max(np.abs(theirs[lane] - ours[lane])) / np.abs(ours[lane]).max()
+            worst = max(worst, float(difference))
+        resetting = terminated | truncated
+    return elapsed / (n_steps * num_envs) * 1e6, worst
 
 
 def main() -> None:
@@ -252,12 +307,12 @@ def main() -> None:
         "| environment | compact | cold build [s] | cached build [s] | "
         f"cached make_vec({n}) [s] | one env us/step | one env, eps | batched x{n} us/step | "
         f"batched, eps | scipy us/step | scipy x{n} us/step | ratio one env | ratio batched | "
-        "ratio batched / scipy batched | deviation |"
+        f"ratio batched / scipy batched | deviation | scipy rel. diff | scipy x{n} rel. diff |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for env_id in env_ids:
-        scipy_us = time_scipy_steps(env_id, args.scipy_steps)
-        scipy_batched_us = time_scipy_steps(env_id, args.scipy_steps, n)
+        scipy_us, scipy_difference = time_scipy_steps(env_id, args.scipy_steps)
+        scipy_batched_us, scipy_batched_difference = time_scipy_steps(env_id, args.scipy_steps, n)
         deviation = default_tolerance_deviation(env_id)
         for compact in [True, False] if args.non_compact else [True]:
             with tempfile.TemporaryDirectory() as cache:
@@ -278,7 +333,8 @@ def main() -> None:
                 f"| {env_id} | {compact} | {cold:.2f} | {cached:.2f} | {cached_vector:.2f} | "
                 f"{one:.1f} | {one_eps:.1f} | {batched:.1f} | {batched_eps:.1f} | "
                 f"{scipy_us:.0f} | {scipy_batched_us:.0f} | {scipy_us / one:.1f} | "
-                f"{scipy_us / batched:.1f} | {scipy_batched_us / batched:.1f} | {deviation:.1e} |",
+                f"{scipy_us / batched:.1f} | {scipy_batched_us / batched:.1f} | {deviation:.1e} | "
+                f"{scipy_difference:.1e} | {scipy_batched_difference:.1e} |",
                 flush=True,
             )
 
