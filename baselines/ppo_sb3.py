@@ -17,7 +17,7 @@ sees the raw (non-dimensional) state, so the actor must too; rewards are normali
 because the mass objective's are in m/s.
 
 Writes ``gcnet.npz`` (the trained network, for ``spacegc-envs evaluate --policy gcnet:PATH``) and
-the SB3 model to ``--out``.
+the SB3 model to ``--out`` (default under ``./runs``, which git ignores).
 """
 
 from __future__ import annotations
@@ -101,7 +101,12 @@ def main() -> None:
     parser.add_argument(
         "--n-steps", type=int, default=None, help="rollout steps per lane (default: 25 episodes)"
     )
-    parser.add_argument("--out", type=Path, default=Path("runs/ppo_sb3"))
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/ppo_sb3"),
+        help="output directory (default runs/ppo_sb3; runs/ is git-ignored)",
+    )
     parser.add_argument("--quick", action="store_true", help="3 small updates")
     args = parser.parse_args()
 
@@ -195,7 +200,11 @@ def main() -> None:
     print(
         f"{args.env}: {updates} updates x {n_steps * args.n_envs} steps in {elapsed:.1f} s; "
         "mean return of the last 100 episodes: "
-        + (f"{curve[0]:.4g} after the first rollout, {curve[-1]:.4g} at the end; " if curve else "")
+        + (
+            f"{curve[0]:.4g} after the first rollout, {curve[-1]:.4g} at the end; "
+            if curve
+            else "no episode ended; "
+        )
         + f"deterministic episode: {info['outcome']}, e_r = {info['position_error_m']:.4g} m, "
         f"e_v = {info['velocity_error_m_s']:.4g} m/s, m_f/m0 = {info['final_mass_fraction']:.4f}; "
         f"saved {args.out / 'gcnet.npz'}"

@@ -16,7 +16,7 @@ perturbation is held over each step. Sampled actions are clipped to the action b
 the environment (the stored action, and its log-probability, stay unclipped, as in SB3).
 
 Writes ``gcnet.npz`` (the trained network, for ``spacegc-envs evaluate --policy gcnet:PATH``)
-to ``--out``.
+to ``--out`` (default under ``./runs``, which git ignores).
 """
 
 from __future__ import annotations
@@ -189,7 +189,12 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=200)
     parser.add_argument("--n-envs", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path("runs/ppo_torchrl"))
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/ppo_torchrl"),
+        help="output directory (default runs/ppo_torchrl; runs/ is git-ignored)",
+    )
     parser.add_argument("--quick", action="store_true", help="3 small iterations")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -215,8 +220,13 @@ def main() -> None:
         if terminated or truncated:
             break
     print(
-        f"{args.env}: {iterations} iterations in {elapsed:.1f} s (mean return of the episodes "
-        f"that ended in the last batch: {returns[-1] if returns else float('nan'):.4g}); "
+        f"{args.env}: {iterations} iterations in {elapsed:.1f} s ("
+        + (
+            f"mean return of the episodes that ended in the latest batch with any: {returns[-1]:.4g}"
+            if returns
+            else "no episode ended"
+        )
+        + "); "
         f"deterministic episode: {info['outcome']}, e_r = {info['position_error_m']:.4g} m, "
         f"e_v = {info['velocity_error_m_s']:.4g} m/s, m_f/m0 = {info['final_mass_fraction']:.4f}; "
         f"saved {args.out / 'gcnet.npz'}"
