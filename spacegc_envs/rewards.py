@@ -14,9 +14,10 @@ mass        c log(m_(i+1) / m_i)  [m/s]          -sum_k (1 + log max(dv_k / dv_k
 with c = Isp g0, so the mass objective's per-step rewards sum to r_o = c log(m_f/m0) = -delta-v.
 For the mass objective, dv_1 and dv_2 are the impulses of the Lambert arc from the final state to
 the target (in the inertial frame: rotating frames are converted first), of duration
-dt_L = alpha c_v m_1 / T_max (SPEC: the paper's printed formula has the wrong units), and
-dv_k_max = T_max dt_L / m_k, with m_2 = m_1 exp(-dv_1 / c). ``r_x`` is the best over a small grid of
-alpha (``Scenario.lambert_alpha_grid``; the paper's alpha_L = 0.1 is its middle value).
+dt_L = alpha c_v m_1 / T_max (the paper's printed formula has the wrong units, see
+``docs/deviations.md``), and dv_k_max = T_max dt_L / m_k, with m_2 = m_1 exp(-dv_1 / c). ``r_x`` is
+the best over a small grid of alpha (``Scenario.lambert_alpha_grid``; the paper's alpha_L = 0.1 is
+its middle value).
 """
 
 from __future__ import annotations

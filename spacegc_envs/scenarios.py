@@ -2,8 +2,8 @@
 
 Every environment is one :class:`Scenario` record run by the one environment class; a scenario says
 *what* is simulated, never *how*. All values are the paper's (Tables 1-4 and 7), corrected where
-``SPEC.md`` found the paper wrong; each correction is commented at the value it changes and listed
-in the README ("Where we deviate from the paper").
+measurement showed the paper wrong; each correction is commented at the value it changes and listed,
+with what was measured, in ``docs/deviations.md``.
 
 Units: every field name carries its unit (``_m``, ``_m_s``, ``_s``, ``_kg``, ``_newton``,
 ``_rad_s``). Vectors are in the scenario's own frame (``frame``): inertial heliocentric ecliptic for
@@ -97,7 +97,7 @@ class Scenario:
     crash_radius_m: float | None
     escape_radius_m: float
     length_unit_m: float
-    # The reference optimum (indirect solution; see SPEC.md and the README for its source).
+    # The reference optimum (indirect solution; its source: docs/deviations.md, expert/README.md).
     reference_time_of_flight_s: float
     reference_final_mass_fraction: float
     # None: as many steps as reach time_of_flight_limit_s. (Not named max_episode_steps, which
@@ -265,8 +265,8 @@ def _inertial_to_rotating_velocity(r, v, omega):
 
 
 _GTOC11_TARGET_RADIUS_M = 1.3 * ASTRONOMICAL_UNIT_M
-# SPEC: Omega is exactly the circular rate of the 1.3 AU target; the paper's 1.34e-7 is it rounded,
-# and taken literally it moves the time-optimal optimum from 4.6194 yr to 4.634-4.654 yr.
+# Deviation: Omega is exactly the circular rate of the 1.3 AU target; the paper's 1.34e-7 is it
+# rounded, and taken literally it moves the time-optimal optimum from 4.6194 yr to 4.634-4.654 yr.
 _GTOC11_OMEGA_RAD_S = math.sqrt(MU_SUN_M3_S2 / _GTOC11_TARGET_RADIUS_M**3)
 _GTOC11_R0_M = _canonical((-1.18743886, -3.05783963, 0.3569407), ASTRONOMICAL_UNIT_M)
 
@@ -300,7 +300,7 @@ GTOC11 = Scenario(
     crash_radius_m=0.1 * ASTRONOMICAL_UNIT_M,
     escape_radius_m=10 * ASTRONOMICAL_UNIT_M,
     length_unit_m=ASTRONOMICAL_UNIT_M,
-    reference_time_of_flight_s=4.6194 * YEAR_S,  # paper, reproduced (SPEC: 4.61939 yr)
+    reference_time_of_flight_s=4.6194 * YEAR_S,  # paper, reproduced (ours: 4.619394 yr)
     reference_final_mass_fraction=1.0,
 )
 
@@ -333,15 +333,15 @@ EARTH_MARS = Scenario(
     convergence_position_m=577_000e3,
     convergence_velocity_m_s=1000.0,
     action_interval_s=8.71975 * DAY_S,
-    # SPEC: with the moving target, 348.79 d gives m_f/m0 = 0.6279 (the paper's 0.6039 was not
-    # reproduced); 358.79 d (Zavoli and Federici's time) gives 0.6443. Overridable by keyword.
+    # Deviation: with the moving target, 348.79 d gives m_f/m0 = 0.6279 (the paper's 0.6039 was
+    # not reproduced); 358.79 d (Zavoli and Federici's time) gives 0.6443. Overridable by keyword.
     time_of_flight_limit_s=348.79 * DAY_S,
     objective_time_scale_s=348.79 * DAY_S,
     crash_radius_m=0.1 * ASTRONOMICAL_UNIT_M,
     escape_radius_m=5 * ASTRONOMICAL_UNIT_M,
     length_unit_m=ASTRONOMICAL_UNIT_M,
     reference_time_of_flight_s=348.79 * DAY_S,
-    reference_final_mass_fraction=0.6279,  # SPEC's indirect solve with the moving target
+    reference_final_mass_fraction=0.6279,  # indirect solve with the moving target
 )
 
 _PSYCHE_OMEGA_RAD_S = 4.159558822e-4
@@ -352,8 +352,8 @@ PSYCHE = Scenario(
     frame="rotating",
     mu_m3_s2=1.530348200e9,
     rotation_rate_rad_s=_PSYCHE_OMEGA_RAD_S,
-    # SPEC: 80 N, not the printed 80 mN (80 mN gives 0.67 m/s of delta-v in 0.82 h; the paper's
-    # m_f/m0 = 0.944 needs 113 m/s). With 80 N the paper's optimum reproduces (0.944064).
+    # Deviation: 80 N, not the printed 80 mN (80 mN gives 0.67 m/s of delta-v in 0.82 h; the
+    # paper's m_f/m0 = 0.944 needs 113 m/s). With 80 N the paper's optimum reproduces (0.944064).
     thrust_newton=80.0,
     isp_s=200.0,
     g0_m_s2=9.8,
@@ -375,7 +375,7 @@ PSYCHE = Scenario(
     escape_radius_m=1_000e3,
     length_unit_m=100e3,
     reference_time_of_flight_s=0.822918 * 3600.0,
-    reference_final_mass_fraction=0.944064,  # SPEC's indirect solve at 80 N (paper 0.944029)
+    reference_final_mass_fraction=0.944064,  # indirect solve at 80 N (paper 0.944029)
 )
 
 _67P_OMEGA_RAD_S = 1.367705706e-4
@@ -395,8 +395,8 @@ COMET_67P = Scenario(
     target_position_m=(2317.93, -178.89, 71.547),
     target_velocity_m_s=(0.0, 0.0, 0.0),
     target_motion="fixed",
-    # SPEC: the paper's target is ~50 m above the public mesh; the event is the model's level set
-    # through the target, which is what the paper's 5 m position residual at the event implies.
+    # Deviation: the paper's target is ~50 m above the public mesh; the event is the model's level
+    # set through the target, which is what the paper's 5 m position residual at the event implies.
     event=SurfaceEvent(body="67p", altitude_m=None),
     convergence_position_m=5.0,
     convergence_velocity_m_s=0.05,

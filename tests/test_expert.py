@@ -18,7 +18,8 @@ from spacegc_envs.expert.solutions import (
 )
 from spacegc_envs.scenarios import DAY_S, YEAR_S
 
-# What each stored file must reproduce (SPEC.md; our own solves where SPEC gives none).
+# What each stored file must reproduce (the earlier solves of docs/deviations.md; our own solves
+# where those give none).
 EXPECTED = {
     "gtoc11": ("time_yr", 4.61939, 2e-5),
     "earth_mars": ("mass", 0.6279, 1e-4),
@@ -179,7 +180,8 @@ def test_surface_check_recomputes_with_the_shipped_model():
     except FileNotFoundError:
         pytest.skip("no surface model installed")
     assert not check["passes_through_body"]
-    # SPEC (91 deg orientation): the 1 km event at 0.786 h, 1.5 km from the target, 0.9595.
+    # The earlier solve (91 deg orientation, docs/deviations.md): the 1 km event at 0.786 h,
+    # 1.5 km from the target, 0.9595.
     assert abs(check["event_time_s"] / 3600 - 0.786) < 0.01
     assert abs(check["event_mass_fraction"] - 0.9595) < 0.002
 

@@ -170,7 +170,7 @@ The problem of Zavoli and Federici (2021): a 1000 kg spacecraft with a 0.5 N, 20
 Earth and must reach Mars, which moves on its Kepler orbit from the listed departure state, using
 the least propellant, within 348.79 days (heliocentric inertial frame). The episode ends at
 Mars' sphere of influence, c_r = 577,000 km about the moving planet. Our indirect solver's optimum
-for 348.79 days is m_f/m0 = 0.6279 (SPEC.md; the paper's 0.6039 was not reproduced).
+for 348.79 days is m_f/m0 = 0.6279 (the paper's 0.6039 was not reproduced: see docs/deviations.md).
 """,
         frame="heliocentric inertial",
         length="L = 1 AU",
@@ -206,11 +206,12 @@ class PsycheEnv(SpacecraftGuidanceEnv):
 
 ## Description
 
-A 353.4 kg lander with an 80 N, 200 s engine (the paper prints 80 mN, a typo: see SPEC.md)
-descends from 180 km to a target 1 km above Psyche's surface, in the body-fixed frame rotating at
-4.159558822e-4 rad/s. The episode ends when the altitude, given by a smooth surface model fitted
-to Shepard et al.'s (2021) shape (``meshes/README.md``), falls to 1 km. Converged within 2 km and
-25 m/s of the target. The indirect optimum: m_f/m0 = 0.944064 at 0.822918 h.
+A 353.4 kg lander with an 80 N, 200 s engine (the paper prints 80 mN, a typo: see
+``docs/deviations.md``) descends from 180 km to a target 1 km above Psyche's surface, in the
+body-fixed frame rotating at 4.159558822e-4 rad/s. The episode ends when the altitude, given by a
+smooth surface model fitted to Shepard et al.'s (2021) shape (``meshes/README.md``), falls to
+1 km. Converged within 2 km and 25 m/s of the target. The indirect optimum: m_f/m0 = 0.944064 at
+0.822918 h.
 """,
         frame="body-fixed rotating",
         length="L = 100 km",
@@ -223,7 +224,7 @@ to Shepard et al.'s (2021) shape (``meshes/README.md``), falls to 1 km. Converge
         c_r="2 km",
         c_v="25 m/s",
         env_id="SpaceGC/Psyche-v0",
-        dt="0.0025 rev = 37.76 s (the paper's 0.025 rev read as a typo: see README)",
+        dt="0.0025 rev = 37.76 s (the paper's 0.025 rev read as a typo: see docs/deviations.md)",
         example="""## Example
 
 >>> import gymnasium as gym

@@ -23,7 +23,8 @@ from spacegc_envs.expert.solutions import SOLUTIONS_DIR, Solution, from_shooting
 from spacegc_envs.scenarios import DAY_S, get_scenario
 
 # Per scenario: random starts, the homotopy's starting eps and the seed (as run for the stored
-# files). Psyche from eps0 = 1 falls on a poor local optimum (0.807): eps0 = 0.1 (SPEC).
+# files). Psyche from eps0 = 1 falls on a poor local optimum (0.807): eps0 = 0.1
+# (measured; docs/deviations.md).
 SETTINGS = {
     "gtoc11": {"starts": 60, "epsilon0": 0.0, "seed": 1, "tf_range": (20.0, 40.0)},
     "earth_mars": {"starts": 30, "epsilon0": 0.1, "seed": 1},

@@ -4,9 +4,10 @@ The optimal-control problems use a point-mass gravity field and do not constrain
 the shape enters only as the environments' terminal event. A solution that dips below the surface
 before reaching its target would be no landing. This module samples the altitude along a stored
 solution with the package's shipped surface model (:func:`spacegc_envs.bodies.load_shipped_model`);
-where that is not installed it falls back to the public mesh in ``shared/meshes`` (the
-exact signed distance of :class:`spacegc_envs.bodies.mesh_sdf.SignedDistance`; Psyche rotated
-about z so that the paper's target lies on its surface, the root near 91 degrees, see SPEC).
+where that is not installed it falls back to the public mesh, when a folder of them is found
+(``$SPACEGC_SHARED_MESHES``; the exact signed distance of
+:class:`spacegc_envs.bodies.mesh_sdf.SignedDistance`; Psyche rotated about z so that the paper's
+target lies on its surface, the root near 91 degrees, see ``docs/deviations.md``).
 
 What to do when the unconstrained optimum would pass through the body: the check reports it
 (``passes_through_body``) and the solution is then not usable as it is; none of the stored
