@@ -100,3 +100,46 @@ def test_citation_cff_cites_the_suite_and_the_paper():
     assert title + " and Control Networks" in paper
     for family, given in (("Holt", "Harry"), ("Origer", "Sebastien"), ("Izzo", "Dario")):
         assert re.search(rf"family-names: {family}\n\s+given-names: {given}\n", paper)
+
+
+def tracked_files(*paths: str) -> list[Path]:
+    """Files git tracks under ``paths``; without git (an unpacked sdist), every file there."""
+    try:
+        listed = subprocess.run(
+            ["git", "ls-files", "-z", "--", *paths],
+            cwd=ROOT,
+            capture_output=True,
+            check=True,
+            text=True,
+        ).stdout.split("\0")
+        files = [ROOT / name for name in listed if name]
+    except (OSError, subprocess.CalledProcessError):
+        files = []
+        for path in map(ROOT.joinpath, paths):
+            files += [path] if path.is_file() else [p for p in path.rglob("*") if p.is_file()]
+    return [f for f in files if f.is_file() and "__pycache__" not in f.parts]
+
+
+def test_documentation_does_not_point_outside_the_repository():
+    """The docs stand alone: no link to a notes folder beside the checkout, or its spec file."""
+    files = tracked_files("README.md", "docs", "spacegc_envs", "meshes")
+    assert any(f.name == "deviations.md" for f in files)
+    this_test = Path(__file__).resolve()
+    offenders = [
+        f"{f.relative_to(ROOT)}: {needle}"
+        for f in files
+        if f.resolve() != this_test
+        for needle in ("../shared", "SPEC.md")
+        if needle.encode() in f.read_bytes()
+    ]
+    assert not offenders, offenders
+
+
+def test_readme_links_the_docs_and_every_relative_link_resolves():
+    readme = (ROOT / "README.md").read_text()
+    for page in ("docs/deviations.md", "docs/benchmarks.md"):
+        assert f"]({page})" in readme, page
+    for doc in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        for target in re.findall(r"\]\(([^)#\s]+)[^)]*\)", doc.read_text()):
+            if "://" not in target:
+                assert (doc.parent / target).exists(), f"{doc.name}: {target}"
