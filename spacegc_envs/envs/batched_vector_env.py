@@ -69,10 +69,22 @@ class BatchLane:
 
     def __init__(self, batch, index: int) -> None:
         self._batch, self._index = batch, index
+        self._bind_views()
+
+    def _bind_views(self) -> None:
+        batch, index = self._batch, self._index
         self.state = batch.state[:, index]
         self.pars = batch.pars[:, index]
         # A live view of the lanes' times (reading batch.time builds a new view each time).
         self._times = batch.time
+
+    # A copy (deepcopy, pickle) gets views of the copied batch integrator, not detached arrays.
+    def __getstate__(self) -> dict:
+        return {"_batch": self._batch, "_index": self._index}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_views()
 
     @property
     def time(self) -> float:
@@ -189,6 +201,16 @@ class BatchedVectorEnv(VectorEnv):
             (num_envs, *self.single_observation_space.shape),
             dtype=self.single_observation_space.dtype,
         )
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        del state["_times"]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # The lanes (BatchLane) rebind their own views of the copied batch integrator.
+        self.__dict__.update(state)
+        self._times = self._batch.time
 
     # ----------------------------------------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):

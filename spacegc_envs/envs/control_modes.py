@@ -56,8 +56,16 @@ class ControlMode:
 
     def bind(self, integrator) -> None:
         """Keep the integrator's parameter and state views (called once, after compiling)."""
+        self.bind_views(integrator)
+
+    def bind_views(self, integrator) -> None:
+        """Point the parameter and state views at ``integrator``'s buffers, as they are."""
         self.pars = integrator.pars
         self.state = integrator.state
+
+    def __getstate__(self) -> dict:
+        # Views of an integrator's buffers: rebound by the environment that owns the copy.
+        return {k: v for k, v in self.__dict__.items() if k not in ("pars", "state")}
 
     def rebind(self, integrator) -> None:
         """Move to another integrator of the same system (an event stage), parameters included."""

@@ -183,6 +183,20 @@ class SpacecraftGuidanceEnv(gym.Env):
         self._steps = 0
         self._trajectory: list[np.ndarray] = []
 
+    # Copies (copy.deepcopy, pickle: vector envs, SubprocVecEnv, checkpoints). The state and the
+    # control's parameters are numpy views of the active integrator's buffers, which a copy
+    # detaches: they are left out and rebound to the copied integrator, so a copy steps exactly
+    # as the original would from the copied state.
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        del state["_state"]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._state = self._integrator.state
+        self._control.bind_views(self._integrator)
+
     # ----------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start at the scenario's initial state, or at one given in ``options``.
