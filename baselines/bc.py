@@ -104,7 +104,7 @@ def train(dataset, network: GCNet, epochs: int, lr: float, batch_size: int, seed
     return flat, best
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="psyche", choices=sorted(ENV_IDS))
     parser.add_argument("--data", type=Path, default=None, help="an existing BGOE dataset")
@@ -122,7 +122,7 @@ def main() -> None:
     parser.add_argument(
         "--quick", action="store_true", help="200 trajectories per bundle, 20 epochs"
     )
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     if args.quick:
         args.count, args.epochs, args.lr = 200, 20, 1e-3
 

@@ -84,7 +84,7 @@ class SyncNetworkIntoEnvs(BaseCallback):
         return True
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="SpaceGC/Psyche-v0")
     parser.add_argument("--updates", type=int, default=200)
@@ -108,7 +108,7 @@ def main() -> None:
         help="output directory (default runs/ppo_sb3; runs/ is git-ignored)",
     )
     parser.add_argument("--quick", action="store_true", help="3 small updates")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
 
     probe = gym.make(args.env)
     scenario = probe.unwrapped.scenario

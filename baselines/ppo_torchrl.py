@@ -183,7 +183,7 @@ def train(env_id: str, iterations: int, n_envs: int, seed: int, episodes_per_bat
     return network, mean_network, env, synced, seconds, returns
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="SpaceGC/Psyche-v0")
     parser.add_argument("--iterations", type=int, default=200)
@@ -196,7 +196,7 @@ def main() -> None:
         help="output directory (default runs/ppo_torchrl; runs/ is git-ignored)",
     )
     parser.add_argument("--quick", action="store_true", help="3 small iterations")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     torch.set_num_threads(1)
     iterations = 3 if args.quick else args.iterations
     network, mean_network, _, _, elapsed, returns = train(

@@ -79,7 +79,7 @@ def measure(
     return out
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenarios", nargs="*", default=list(DEFAULT_BUNDLES))
     parser.add_argument("--count", type=int, default=2000)
@@ -90,7 +90,7 @@ def main() -> None:
     parser.add_argument(
         "--previous", action="store_true", help="also the former defaults (tol 1e-12, no fast math)"
     )
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     configurations = [(args.tolerance, DEFAULT_FAST_MATH and not args.no_fast_math)]
     if args.previous:
         configurations.append((1e-12, False))

@@ -284,7 +284,7 @@ def time_scipy_steps(env_id: str, n_steps: int, num_envs: int = 1) -> tuple[floa
     return elapsed / (n_steps * num_envs) * 1e6, worst
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--vector-steps", type=int, default=400)
@@ -292,14 +292,15 @@ def main() -> None:
     parser.add_argument("--scipy-steps", type=int, default=20)
     parser.add_argument("--non-compact", action="store_true", help="also time compact_mode=False")
     parser.add_argument("--envs", nargs="*", default=None)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    arguments = sys.argv[1:] if argv is None else argv
     import spacegc_envs
 
     env_ids = args.envs or spacegc_envs.env_ids()
     n = args.num_envs
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} cores; Python {platform.python_version()}\n"
-        f"command: python benchmarks/integrated_speed.py {' '.join(sys.argv[1:])}\n"
+        f"command: python benchmarks/integrated_speed.py {' '.join(arguments)}\n"
         "us/step at the default tolerance (1e-12) and at machine eps; ratios: scipy (one env or "
         "stacked lanes) over ours at the default tolerance\n"
     )

@@ -1,6 +1,6 @@
 """Microseconds per environment step: the batched vector env against Gymnasium's SyncVectorEnv.
 
-    python benchmarks/vector_speed.py [--mode zoh] [--num-envs 8] [--steps 2000]
+    python benchmarks/vector_speed.py [--mode zoh] [--num-envs 8] [--steps 2000] [--envs ID ...]
 
 The same environments (``control_mode`` as given), uniformly random actions drawn before timing,
 autoreset included; ``gymnasium.make_vec`` with ``vectorization_mode="vector_entry_point"``
@@ -33,19 +33,21 @@ def microseconds_per_env_step(vector, n_steps: int) -> float:
     return (time.perf_counter() - start) / (n_steps * vector.num_envs) * 1e6
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--mode", default="zoh", choices=("zoh", "integrated", "impulsive"))
     parser.add_argument("--num-envs", type=int, default=8)
     parser.add_argument("--steps", type=int, default=2000)
-    args = parser.parse_args()
+    parser.add_argument("--envs", nargs="*", default=None, help="default: all four")
+    args = parser.parse_args(argv)
+    arguments = sys.argv[1:] if argv is None else argv
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} cores; Python {platform.python_version()}\n"
-        f"command: python benchmarks/vector_speed.py {' '.join(sys.argv[1:])}\n"
+        f"command: python benchmarks/vector_speed.py {' '.join(arguments)}\n"
     )
     print("| environment | batched us/env-step | sync us/env-step | sync / batched |")
     print("|---|---|---|---|")
-    for env_id in spacegc_envs.env_ids():
+    for env_id in args.envs or spacegc_envs.env_ids():
         figures = [
             microseconds_per_env_step(
                 gym.make_vec(
