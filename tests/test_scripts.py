@@ -1,0 +1,231 @@
+"""Every script in benchmarks/, examples/ and baselines/ runs at its smallest settings.
+
+Each test runs one script in this process (its ``main(argv)``, or the example file as
+``__main__``), in a scratch directory, and checks what it printed: a benchmark's table has
+positive, finite figures and its scipy reference agrees with the environment; a baseline saves a
+network that loads and reports its episode; an example reports what it flew. Together they take
+well under a minute.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import re
+import runpy
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import spacegc_envs
+
+ROOT = Path(__file__).resolve().parents[1]
+TESTS = Path(__file__).resolve().parent
+ENV_IDS = spacegc_envs.env_ids()
+
+
+def load_script(path: Path):
+    """The script as a module, with tests/test_baselines.py's loader (by path: pytest's
+    importlib import mode puts no test directory on sys.path)."""
+    spec = importlib.util.spec_from_file_location(
+        "_test_baselines_loader", TESTS / "test_baselines.py"
+    )
+    helpers = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(helpers)  # skips the caller when torch or SB3 is missing
+    return helpers.load_baseline(path)
+
+
+def load_benchmark(name: str):
+    path = ROOT / "benchmarks" / name
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def table_rows(text: str) -> dict[str, list[str]]:
+    """The markdown table rows of ``text`` whose first cell is an environment id."""
+    rows = {}
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if cells and cells[0] in ENV_IDS:
+            rows[cells[0]] = cells
+    return rows
+
+
+def positive_finite(cell: str) -> bool:
+    value = float(cell)
+    return math.isfinite(value) and value > 0
+
+
+# ------------------------------------------------------------------------------------ benchmarks
+def test_step_speed_table_and_careful_scipy_agreement(capsys):
+    load_benchmark("step_speed.py").main(["--steps", "30", "--scipy-steps", "3"])
+    rows = table_rows(capsys.readouterr().out)
+    assert sorted(rows) == sorted(ENV_IDS)
+    for env_id, cells in rows.items():
+        ours, careful, careful_diff, numpy_us, numpy_diff = (
+            cells[1],
+            cells[3],
+            cells[5],
+            cells[6],
+            cells[8],
+        )
+        assert positive_finite(ours) and positive_finite(careful) and positive_finite(numpy_us)
+        # Both scipy references integrate the same system as the environment.
+        assert float(careful_diff) < 1e-8 and float(numpy_diff) < 1e-8, (env_id, cells)
+        assert float(cells[4]) == pytest.approx(float(careful) / float(ours), rel=0.06)
+
+
+def test_step_speed_without_scipy(capsys):
+    load_benchmark("step_speed.py").main(
+        ["--steps", "20", "--scipy-steps", "0", "--envs", "SpaceGC/GTOC11-v0"]
+    )
+    (cells,) = table_rows(capsys.readouterr().out).values()
+    assert positive_finite(cells[1]) and cells[3:] == ["-"] * 6
+
+
+def test_careful_scipy_rhs_is_the_numpy_rhs():
+    """The scalar right-hand side is the numpy one (rotating frame, mass flow) at random states."""
+    import gymnasium as gym
+
+    step_speed = load_benchmark("step_speed.py")
+    rng = np.random.default_rng(1)
+    for env_id in ENV_IDS:
+        env = gym.make(env_id).unwrapped
+        reference = step_speed.ScipyStep(env)
+        n = env.constants.dimension
+        for _ in range(3):
+            y = rng.normal(size=n) + np.r_[2.0, 0, 0, 0, 0, 0, 1.0][:n]
+            throttle, direction = rng.uniform(), rng.normal(size=3)
+            careful = reference.careful_rhs(throttle, direction)(0.0, y)
+            np.testing.assert_allclose(
+                careful, reference.numpy_rhs(0.0, y, throttle, direction), rtol=1e-14, atol=1e-15
+            )
+
+
+def test_integrated_speed_table(capsys):
+    load_benchmark("integrated_speed.py").main(
+        [
+            "--steps",
+            "5",
+            "--vector-steps",
+            "5",
+            "--num-envs",
+            "2",
+            "--scipy-steps",
+            "3",
+            "--envs",
+            "SpaceGC/EarthMars-v0",
+        ]
+    )
+    (cells,) = table_rows(capsys.readouterr().out).values()
+    # Builds, us/step (one env, eps, batched, batched eps, scipy, scipy x2) and ratios.
+    assert all(positive_finite(c) for c in cells[2:14]), cells
+    assert float(cells[14]) < 1e-9  # the default tolerance against machine epsilon
+    assert float(cells[15]) < 1e-8 and float(cells[16]) < 1e-8  # scipy agrees
+
+
+def test_vector_speed_table(capsys):
+    load_benchmark("vector_speed.py").main(
+        ["--steps", "5", "--num-envs", "2", "--envs", "SpaceGC/GTOC11-v0", "SpaceGC/67P-v0"]
+    )
+    rows = table_rows(capsys.readouterr().out)
+    assert sorted(rows) == ["SpaceGC/67P-v0", "SpaceGC/GTOC11-v0"]
+    assert all(positive_finite(c) for cells in rows.values() for c in cells[1:4])
+
+
+def test_bgoe_speed_rates(capsys):
+    load_benchmark("bgoe_speed.py").main(["earth_mars", "--count", "8", "--repeats", "1"])
+    out = capsys.readouterr().out
+    match = re.search(r"earth_mars tol .*?:\s+(\S+) /CPU-s,\s+(\S+) /wall-s \(batch \d+, 8;", out)
+    assert match, out
+    assert positive_finite(match.group(1)) and positive_finite(match.group(2))
+
+
+# ------------------------------------------------------------------------------------- examples
+def run_example(name: str, monkeypatch, tmp_path, capsys, *argv: str) -> str:
+    path = ROOT / "examples" / name
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", [str(path), *argv])
+    runpy.run_path(str(path), run_name="__main__")
+    return capsys.readouterr().out
+
+
+def test_quickstart_flies_every_environment(monkeypatch, tmp_path, capsys):
+    out = run_example("quickstart.py", monkeypatch, tmp_path, capsys)
+    lines = [line for line in out.splitlines() if line.strip()]
+    assert [line.split()[0] for line in lines] == ENV_IDS
+    assert all("e_r =" in line and "return =" in line for line in lines)
+
+
+def test_evaluate_zemzev_prints_the_tables(monkeypatch, tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    out = run_example(
+        "evaluate_zemzev.py", monkeypatch, tmp_path, capsys, "--samples", "2", "--png", "b.png"
+    )
+    assert "|---" in out and "EarthMars" in out
+    assert (tmp_path / "b.png").stat().st_size > 0
+
+
+def test_integrated_policy_example(monkeypatch, tmp_path, capsys):
+    pytest.importorskip("torch")
+    out = run_example("integrated_policy.py", monkeypatch, tmp_path, capsys)
+    fractions = re.findall(r"^update (\d): \w+, m_f/m0 = ([\d.]+)$", out, re.M)
+    assert [u for u, _ in fractions] == ["0", "1", "2"]
+    assert all(0 < float(f) <= 1 for _, f in fractions)
+
+
+def test_batched_integrated_policy_example(monkeypatch, tmp_path, capsys):
+    out = run_example("batched_integrated_policy.py", monkeypatch, tmp_path, capsys)
+    assert len(re.findall(r"^lane \d: ", out, re.M)) >= 16
+    match = re.search(r"^(\d+) environment steps in [\d.]+ s \((\d+) us each\)$", out, re.M)
+    assert match and int(match.group(1)) > 0 and int(match.group(2)) > 0
+
+
+# ------------------------------------------------------------------------------------ baselines
+def check_saved_network(path: Path, n_inputs: int, n_outputs: int) -> None:
+    from spacegc_envs.gcnet import load_gcnet
+
+    network, parameters, _ = load_gcnet(path)
+    assert (network.n_inputs, network.n_outputs) == (n_inputs, n_outputs)
+    assert parameters.shape == (network.n_parameters,) and np.isfinite(parameters).all()
+
+
+def test_bc_smallest_run(tmp_path, capsys):
+    bc = load_script(ROOT / "baselines" / "bc.py")
+    bc.main(["--count", "20", "--epochs", "2", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    match = re.search(r"best validation loss (\S+); integrated episode: \w+, ", out)
+    assert match and positive_finite(match.group(1)), out
+    check_saved_network(tmp_path / "gcnet.npz", 7, 4)
+
+
+def test_ppo_sb3_quick_reports_a_return_or_no_episode(tmp_path, capsys):
+    ppo = load_script(ROOT / "baselines" / "ppo_sb3.py")
+    ppo.main(["--quick", "--n-envs", "2", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert re.search(
+        r"mean return of the last 100 episodes: (no episode ended|\S+ after the first rollout, "
+        r"\S+ at the end); deterministic episode: \w+",
+        out,
+    ), out
+    assert "nan" not in out
+    check_saved_network(tmp_path / "gcnet.npz", 7, 4)
+    assert (tmp_path / "ppo_model.zip").exists()
+
+
+def test_ppo_torchrl_quick_reports_a_return_or_no_episode(tmp_path, capsys):
+    pytest.importorskip("torchrl")
+    ppo = load_script(ROOT / "baselines" / "ppo_torchrl.py")
+    ppo.main(["--quick", "--n-envs", "2", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert re.search(
+        r"\((no episode ended|mean return of the episodes that ended in the latest batch with "
+        r"any: \S+)\); deterministic episode: \w+",
+        out,
+    ), out
+    assert "nan" not in out
+    check_saved_network(tmp_path / "gcnet.npz", 7, 4)
