@@ -229,3 +229,27 @@ def test_ppo_torchrl_quick_reports_a_return_or_no_episode(tmp_path, capsys):
     ), out
     assert "nan" not in out
     check_saved_network(tmp_path / "gcnet.npz", 7, 4)
+
+
+def test_render_speed_table(capsys):
+    pytest.importorskip("matplotlib")
+    if not (ROOT / "benchmarks" / "render_speed.py").exists():
+        pytest.skip("no benchmarks/render_speed.py in this checkout")
+    assert (
+        load_benchmark("render_speed.py").main(["--frames", "1", "--envs", "SpaceGC/67P-v0"]) == 0
+    )
+    (line,) = [line for line in capsys.readouterr().out.splitlines() if line.startswith("Space")]
+    env_id, first, median, shape = line.split()
+    assert env_id == "SpaceGC/67P-v0" and positive_finite(first) and positive_finite(median)
+    assert re.fullmatch(r"\d+x\d+x[34]", shape)
+
+
+# ------------------------------------------------------------------------------------ the rule
+def test_every_script_has_a_smoke_test_here():
+    scripts = sorted(
+        p.name
+        for folder in ("benchmarks", "examples", "baselines")
+        for p in (ROOT / folder).glob("*.py")
+    )
+    text = Path(__file__).read_text()
+    assert [name for name in scripts if f'"{name}"' not in text] == []
