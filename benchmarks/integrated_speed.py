@@ -48,6 +48,8 @@ import time
 
 import numpy as np
 
+from spacegc_envs import control
+
 MACHINE_EPSILON = float(np.finfo(float).eps)
 # The scipy reference's tolerances: rtol, and atol scaled to the state (see state_scaled_atol).
 SCIPY_RTOL = 1e-12
@@ -177,7 +179,8 @@ def numpy_closed_loop(env, lanes: int):
     ``lanes`` stacked states of shape (N, n).
 
     The one-state form is careful: only the network is numpy (three 32-wide matrix products);
-    the rest of the right-hand side (tanh, throttle, direction, gravity, the rotating frame's
+    the rest of the right-hand side (tanh, the map to throttle and direction, which is the
+    suite's :func:`spacegc_envs.control.action_to_control`, gravity, the rotating frame's
     Coriolis and centrifugal terms, the mass flow) is scalar math on plain floats. The stacked
     form is numpy throughout (one call per operation for all lanes).
     """
@@ -188,20 +191,28 @@ def numpy_closed_loop(env, lanes: int):
     n = c.dimension
     w, w2, c_t = c.omega, c.omega * c.omega, c.thrust_acceleration
     mass_flow = c.mass_flow
+    to_control = control.action_to_control
+    fade = getattr(control, "DIRECTION_FADE_NORM", None)
+
+    def stacked_direction_rule(throttle, d):
+        """spacegc_envs.control's rule for (N, 3) direction parts, in numpy."""
+        q = np.sum(d * d, axis=1, keepdims=True)
+        if fade is None:  # a plain normalisation
+            return throttle, d / np.sqrt(q)
+        # The coast rule: fraction q^2 / (q^2 + eps^4) along d / (q^2 + eps^4)^(1/4).
+        s = q * q + fade**4
+        return throttle * (q * q / s), d * s**-0.25
 
     def rhs_one(t, s, delta):
         z = forward(s, layers, pre_activation=True).tolist()
-        if fuel:
-            a0, dx, dy, dz = (math.tanh(zk + dk) for zk, dk in zip(z, delta, strict=True))
-            throttle = 0.5 * (a0 + 1.0)
-        else:
-            dx, dy, dz = (math.tanh(zk + dk) for zk, dk in zip(z, delta, strict=True))
-            throttle = 1.0
+        outputs = [math.tanh(zk + dk) for zk, dk in zip(z, delta, strict=True)]
+        # The suite's own map from an output in (-1, 1) to (throttle, thrust direction).
+        throttle, (dx, dy, dz) = to_control(outputs, fuel)
         if fuel:
             x, y, z_, vx, vy, vz, m = s.tolist()
         else:
             (x, y, z_, vx, vy, vz), m = s.tolist(), 1.0
-        thrust = c_t * throttle / (m * math.sqrt(dx * dx + dy * dy + dz * dz))
+        thrust = c_t * throttle / m
         r2 = x * x + y * y + z_ * z_
         k = 1.0 / (r2 * math.sqrt(r2))
         out = [
@@ -221,7 +232,7 @@ def numpy_closed_loop(env, lanes: int):
         out = np.tanh(forward(s, layers, pre_activation=True) + delta)
         throttle = (out[:, :1] + 1) / 2 if fuel else 1.0
         direction = out[:, 1:] if fuel else out
-        direction = direction / np.linalg.norm(direction, axis=1, keepdims=True)
+        throttle, direction = stacked_direction_rule(throttle, direction)
         r, v = s[:, :3], s[:, 3:6]
         mass = s[:, 6:7] if fuel else 1.0
         radius = np.linalg.norm(r, axis=1, keepdims=True)
