@@ -1,24 +1,40 @@
 """The one mapping from an action (or a network output) in [-1, 1] to the engine's control.
 
 =================  ===================  =========================================
-objective          action / output      control
+objective          action / output      commanded throttle tau, direction part d
 =================  ===================  =========================================
-time-optimal       (a1, a2, a3)         full thrust along u = a / abs(a)
-mass-optimal       (a0, a1, a2, a3)     throttle (a0 + 1) / 2, direction as above
+time-optimal       (a1, a2, a3)         tau = 1, d = (a1, a2, a3)
+mass-optimal       (a0, a1, a2, a3)     tau = (a0 + 1) / 2, d = (a1, a2, a3)
 =================  ===================  =========================================
 
-A direction part of norm below :data:`ZERO_DIRECTION_NORM` means no thrust (a coast). The numeric
-form serves the zero-order-hold and impulsive modes; the expression form serves the integrated
-mode, where the network's tanh output keeps every component inside (-1, 1).
+**The coast rule**, the same in every control mode (zero-order hold, integrated, impulsive).
+With q = abs(d)^2 and eps = :data:`DIRECTION_FADE_NORM`, the engine runs at the fraction
+phi = q^2 / (q^2 + eps^4) of the commanded throttle, along n = d / (q^2 + eps^4)^(1/4)::
+
+    thrust = T_max tau phi n,        mass flow = T_max tau phi / c,        abs(n) = phi^(1/4) <= 1
+
+So a direction part of norm well above eps is the unit direction d / abs(d) at full commanded
+throttle (at abs(d) = 1 the thrust is 1 - 7.8e-6 of it, at 0.5 1 - 1.25e-4), and below eps the
+thrust fades to zero as (abs(d) / eps)^5: a zero direction is a coast. Both are analytic functions
+of d everywhere, so with the network inside the equations of motion the right-hand side stays
+smooth where the network's direction output passes through zero; a plain normalisation d / abs(d)
+is singular there, and heyoka's steps collapse (measured: 15-20x the step cost for a 1e-7 action,
+and integrations that never finish). The thrust never exceeds what the mass flow pays for
+(abs(n) <= 1: below eps a little propellant is wasted, never gained).
+
+eps = 0.05 was chosen by measurement (benchmarks/near_zero_direction.py): with it a 1e-7 action
+costs what any other action costs in integrated mode on all four environments; 0.02 still cost
+1.7-2x and 0.01 3.5x on 67P, and the quartic form (rather than q / (q + eps^2)) keeps the change
+to ordinary actions 40x smaller for the same eps.
 """
 
 from __future__ import annotations
 
-import math
-
 # Actions may exceed the Box by this much (float32 round-off); beyond it they are refused.
 ACTION_BOUND_TOLERANCE = 1e-6
-ZERO_DIRECTION_NORM = 1e-9
+# eps of the coast rule (module doc): the direction norm below which the thrust fades out.
+DIRECTION_FADE_NORM = 0.05
+_EPS4 = DIRECTION_FADE_NORM**4
 
 
 def checked_action_values(action) -> list[float]:
@@ -32,14 +48,19 @@ def checked_action_values(action) -> list[float]:
     return values
 
 
-def is_coast(values: list[float], fuel_optimal: bool) -> bool:
-    """Whether checked action ``values`` have a zero direction (no thrust)."""
-    dx, dy, dz = values[1:4] if fuel_optimal else values[0:3]
-    return math.sqrt(dx * dx + dy * dy + dz * dz) < ZERO_DIRECTION_NORM
+def thrust_of_direction(
+    dx: float, dy: float, dz: float
+) -> tuple[float, tuple[float, float, float]]:
+    """``(phi, n)`` of the coast rule (module doc) for a direction part ``d``."""
+    q = dx * dx + dy * dy + dz * dz
+    q2 = q * q
+    s = q2 + _EPS4
+    inverse_norm = s**-0.25
+    return q2 / s, (dx * inverse_norm, dy * inverse_norm, dz * inverse_norm)
 
 
 def action_to_control(action, fuel_optimal: bool) -> tuple[float, tuple[float, float, float]]:
-    """``(throttle, unit direction)`` of an action (a sequence of floats).
+    """``(throttle tau phi, direction n)`` of an action (a sequence of floats), by the coast rule.
 
     Raises ``ValueError`` for a component outside [-1, 1] (beyond round-off) or not finite.
     """
@@ -50,14 +71,13 @@ def action_to_control(action, fuel_optimal: bool) -> tuple[float, tuple[float, f
     else:
         throttle = 1.0
         dx, dy, dz = values
-    norm = math.sqrt(dx * dx + dy * dy + dz * dz)
-    if norm < ZERO_DIRECTION_NORM:
-        return 0.0, (1.0, 0.0, 0.0)
-    return throttle, (dx / norm, dy / norm, dz / norm)
+    fraction, direction = thrust_of_direction(dx, dy, dz)
+    return throttle * fraction, direction
 
 
 def control_expressions(outputs, fuel_optimal: bool):
-    """``(throttle, (ux, uy, uz))`` heyoka expressions of output expressions in (-1, 1)."""
+    """``(throttle tau phi, (nx, ny, nz))`` heyoka expressions of output expressions in (-1, 1),
+    by the coast rule."""
     import heyoka as hy
 
     if fuel_optimal:
@@ -66,5 +86,8 @@ def control_expressions(outputs, fuel_optimal: bool):
     else:
         throttle = hy.expression(1.0)
         direction = outputs[0:3]
-    inverse_norm = hy.sum([d * d for d in direction]) ** -0.5
-    return throttle, tuple(d * inverse_norm for d in direction)
+    q = hy.sum([d * d for d in direction])
+    q2 = q * q
+    s = q2 + _EPS4
+    inverse_norm = s**-0.25
+    return throttle * (q2 / s), tuple(d * inverse_norm for d in direction)

@@ -17,6 +17,16 @@ from spacegc_envs.gcnet import GCNet
 INTERPLANETARY = ["SpaceGC/GTOC11-v0", "SpaceGC/EarthMars-v0"]
 
 
+# The coast rule as documented in spacegc_envs.control (eps = 0.05), written out here.
+COAST_EPS = 0.05
+
+
+def documented_coast_rule(d):
+    """(fraction of the commanded throttle, thrust direction vector) of a direction part d."""
+    q = float(np.dot(d, d))
+    return q**2 / (q**2 + COAST_EPS**4), np.asarray(d) / (q**2 + COAST_EPS**4) ** 0.25
+
+
 def deterministic_episode(env, n_steps=10_000):
     """States after each step when the action is the network's own mean (no exploration)."""
     env.reset(seed=0)
@@ -42,15 +52,14 @@ def numpy_closed_loop_rhs(env):
     def rhs(t, s):
         out = net.numpy_forward(s[: c.dimension], flat)
         throttle = (out[0] + 1) / 2 if fuel else 1.0
-        direction = out[1:] if fuel else out
-        direction = direction / np.linalg.norm(direction)
+        fraction, direction = documented_coast_rule(out[1:] if fuel else out)
         r, v = s[:3], s[3:6]
         mass = s[6] if fuel else 1.0
         a = -r / np.linalg.norm(r) ** 3 - 2 * np.cross(w, v) - np.cross(w, np.cross(w, r))
-        a = a + c.thrust_acceleration * throttle / mass * direction
+        a = a + c.thrust_acceleration * throttle * fraction / mass * direction
         result = [*v, *a]
         if fuel:
-            result.append(-c.mass_flow * throttle)
+            result.append(-c.mass_flow * throttle * fraction)
         return result
 
     return rhs
@@ -194,11 +203,13 @@ def test_impulsive_step_applies_the_bounded_delta_v_and_the_rocket_equation():
     v0 = u._state[3:6].copy()
     _, reward, *_ = env.step(np.array([1.0, 0.0, 1.0, 0.0], dtype=np.float32))
     s = u.scenario
-    dv_max_m_s = s.thrust_newton * s.action_interval_s / s.mass_kg
+    # A unit direction runs the engine at 1 / (1 + eps^4) of the throttle (the coast rule).
+    fraction, _ = documented_coast_rule([0.0, 1.0, 0.0])
+    dv_m_s = fraction * s.thrust_newton * s.action_interval_s / s.mass_kg
     # The impulse is along +y at the start; the coast that follows changes v by gravity only,
     # so check the mass (rocket equation) and the reward, which is minus the delta-v.
-    assert -reward == pytest.approx(dv_max_m_s, rel=1e-12)
-    assert u._state[6] == pytest.approx(math.exp(-dv_max_m_s / s.exhaust_velocity_m_s), rel=1e-12)
+    assert -reward == pytest.approx(dv_m_s, rel=1e-12)
+    assert u._state[6] == pytest.approx(math.exp(-dv_m_s / s.exhaust_velocity_m_s), rel=1e-12)
     assert not np.array_equal(u._state[3:6], v0)
 
 
@@ -263,7 +274,13 @@ def test_a_zero_direction_is_a_coast_in_integrated_mode():
     env = gym.make("SpaceGC/EarthMars-v0", control_mode="integrated")
     env.reset(seed=0)
     observation, reward, *_ = env.step(np.array([1.0, 0.0, 0.0, 0.0]))
-    assert reward == 0.0 and observation[6] == 1.0
+    # Held at zero at the step's start, the direction output moves off it only as far as the
+    # network's output moves within the step: the thrust there is (abs(d) / eps)^5 of full.
+    # Measured: 5e-7 of the step's full delta-v.
+    s = env.unwrapped.scenario
+    full_delta_v_m_s = s.thrust_newton * s.action_interval_s / s.mass_kg
+    assert -1e-6 * full_delta_v_m_s < reward <= 0.0
+    assert observation[6] == pytest.approx(1.0, abs=1e-8)
     coast = gym.make("SpaceGC/EarthMars-v0", control_mode="zoh")
     coast.reset(seed=0)
     expected, *_ = coast.step(np.array([1.0, 0.0, 0.0, 0.0]))

@@ -201,18 +201,14 @@ class IntegratedPolicy(ControlMode):
             z = self._z_buffer.tolist()
         else:
             z = pre_activation
+        # A zero direction needs no special case: the coast rule fades the thrust out smoothly
+        # (spacegc_envs.control), as in zero-order hold.
         values = control.checked_action_values(action)
-        engine_on = self.engine_on
-        if control.is_coast(values, self.fuel_optimal):
-            # A zero direction means no thrust in every mode. The held direction must still be a
-            # regular point of the normalisation (0/0 otherwise), so it is set to +x.
-            engine_on = False
-            values[n_a - 3 :] = [0.5, 0.0, 0.0]
         bound = 1.0 - self.ACTION_MARGIN
         pars = self.pars
         for k in range(n_a):
             pars[k] = math.atanh(min(max(values[k], -bound), bound)) - z[k]
-        pars[n_a] = 1.0 if engine_on else 0.0
+        pars[n_a] = 1.0 if self.engine_on else 0.0
         pars[n_a + 1], pars[n_a + 2], pars[n_a + 3] = self.thrust_error
 
 
