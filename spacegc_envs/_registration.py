@@ -1,32 +1,36 @@
-"""Registration of the SpaceGC environment ids with Gymnasium.
+"""Registration of the SpaceGC environment ids with Gymnasium, and the one name resolver.
 
-This module must stay import-light: it is imported at interpreter start-up by the
-``spacegc_envs_autoregister.pth`` hook (through the package's light ``__init__``), so it imports neither gymnasium, numpy nor heyoka itself.
-Registration happens when Gymnasium is imported (or at once, if it already is), through an
-import hook that runs after ``gymnasium`` has finished loading.
+This module must stay import-light: the ``spacegc_envs_autoregister.pth`` hook imports it at
+interpreter start-up in every Python process (through the package's light ``__init__``), so it
+imports neither gymnasium, numpy nor heyoka (nor importlib.util or re: milliseconds each).
 
 Ways to get the ids registered, all supported:
 
-* nothing at all, after ``pip install``: the ``.pth`` hook registers them when Gymnasium loads
-  (turn off with the environment variable ``SPACEGC_ENVS_NO_AUTOREGISTER=1``);
+* nothing at all, after ``pip install``: the ``.pth`` hook registers them when Gymnasium loads,
+  however it is first found (``import gymnasium``, ``importlib.import_module``,
+  ``importlib.util.find_spec`` then import, as TorchRL does, ``importlib.reload``); turn it off
+  with the environment variable ``SPACEGC_ENVS_NO_AUTOREGISTER=1``;
 * ``import spacegc_envs`` (then optionally ``gymnasium.register_envs(spacegc_envs)``);
 * ``gymnasium.make("spacegc_envs:SpaceGC/Psyche-v0")``;
+* ``spacegc_envs.register_envs()``, which always registers what is missing;
 * the ``gymnasium.envs`` entry point, for Gymnasium versions that still load plugins.
-"""
 
-from __future__ import annotations
+The start-up hook leaves only a finder on ``sys.meta_path``, not the package in ``sys.modules``
+(:func:`start_up`): the explicit forms above then run the package's ``__init__`` as a first import
+does, and so register even where something had kept the hook from doing it.
+"""
 
 import sys
 
 NAMESPACE = "SpaceGC"
 VERSION = 0
 
-# id name -> environment class in ``spacegc_envs.envs.scenario_envs``
-ENVIRONMENTS: dict[str, str] = {
-    "GTOC11": "GTOC11Env",
-    "EarthMars": "EarthMarsEnv",
-    "Psyche": "PsycheEnv",
-    "67P": "Comet67PEnv",
+# id name -> (environment class in ``spacegc_envs.envs.scenario_envs``, scenario name)
+ENVIRONMENTS: dict[str, tuple[str, str]] = {
+    "GTOC11": ("GTOC11Env", "gtoc11"),
+    "EarthMars": ("EarthMarsEnv", "earth_mars"),
+    "Psyche": ("PsycheEnv", "psyche"),
+    "67P": ("Comet67PEnv", "67p"),
 }
 
 
@@ -34,11 +38,85 @@ def env_ids() -> list[str]:
     return [f"{NAMESPACE}/{name}-v{VERSION}" for name in ENVIRONMENTS]
 
 
+def scenario_names() -> list[str]:
+    return [scenario for _, scenario in ENVIRONMENTS.values()]
+
+
+def _name_key(name: str) -> str:
+    """``"SpaceGC/EarthMars-v0"``, ``"earth_mars"``, ``"Earth-Mars"`` -> ``"earthmars"``."""
+    key = str(name).strip().lower().removeprefix(f"{NAMESPACE.lower()}/")
+    key = key.removesuffix(f"-v{VERSION}")
+    return key.replace("_", "").replace("-", "")
+
+
+def _entry_of(name: str) -> str | None:
+    """The id name (``"EarthMars"``) of any accepted spelling, or None."""
+    key = _name_key(name)
+    for id_name in ENVIRONMENTS:
+        if _name_key(id_name) == key:
+            return id_name
+    return None
+
+
+def _unknown_name(name: str, what: str) -> ValueError:
+    return ValueError(
+        f"unknown {what} {name!r}; valid names are the ids {', '.join(env_ids())} or the "
+        f"scenario names {', '.join(scenario_names())} (case-insensitive)"
+    )
+
+
+def resolve_env_id(name: str, *, other_registered: bool = True) -> str:
+    """The Gymnasium id of an environment name, as every command line option takes it.
+
+    Accepts the ids (``SpaceGC/Psyche-v0``) and the scenario names (``psyche``, ``earth_mars``,
+    ``67p``, ``gtoc11``), case-insensitive, ``-`` and ``_`` alike; with ``other_registered``, also
+    any other id registered with Gymnasium, exactly as registered (a user's variant). Anything
+    else raises a ``ValueError`` that lists the valid names.
+    """
+    id_name = _entry_of(name)
+    if id_name is not None:
+        return f"{NAMESPACE}/{id_name}-v{VERSION}"
+    if other_registered:
+        from gymnasium.envs.registration import registry
+
+        if name in registry:
+            return name
+    raise _unknown_name(name, "environment")
+
+
+def resolve_scenario_name(name: str) -> str:
+    """The scenario name (``"psyche"``) of a scenario name or SpaceGC id, case-insensitive."""
+    id_name = _entry_of(name)
+    if id_name is None:
+        raise _unknown_name(name, "scenario")
+    return ENVIRONMENTS[id_name][1]
+
+
+def env_id_argument(text: str) -> str:
+    """``argparse`` ``type=`` of every command line option that names an environment."""
+    try:
+        return resolve_env_id(text)
+    except ValueError as error:
+        import argparse  # loaded already where this runs: a command line is being parsed
+
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def scenario_argument(text: str) -> str:
+    """``argparse`` ``type=`` of every command line option that names a scenario."""
+    try:
+        return resolve_scenario_name(text)
+    except ValueError as error:
+        import argparse
+
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
 def register_envs() -> None:
     """Register the four ids with Gymnasium; a second call does nothing (and warns nothing)."""
     from gymnasium.envs.registration import register, registry
 
-    for name, class_name in ENVIRONMENTS.items():
+    for name, (class_name, _) in ENVIRONMENTS.items():
         env_id = f"{NAMESPACE}/{name}-v{VERSION}"
         if env_id in registry:
             continue
@@ -57,38 +135,73 @@ def register_envs() -> None:
 
 
 class _RegisterAfterGymnasiumLoads:
-    """Meta-path finder that wraps Gymnasium's loader so that registration runs right after it.
+    """Meta-path finder that makes Gymnasium's loader register the ids right after it runs.
 
-    Not derived from ``importlib.abc.MetaPathFinder``: importing it costs 20 ms of start-up.
+    It stays on ``sys.meta_path`` and answers every lookup of ``gymnasium`` (a bare
+    ``importlib.util.find_spec`` included, which must not use it up), so registration follows
+    every execution of Gymnasium's ``__init__``: the first import, a re-import after the module
+    was dropped from ``sys.modules``, ``importlib.reload``. Lookups of any other name cost one
+    string comparison. Not derived from ``importlib.abc.MetaPathFinder``: importing that costs
+    milliseconds of start-up.
     """
 
+    spacegc_envs_hook = True  # how a second copy of this module recognises an installed finder
+
+    def __init__(self) -> None:
+        self._searching = False
+
     def find_spec(self, fullname, path=None, target=None):
-        if fullname != "gymnasium":
+        if fullname != "gymnasium" or self._searching:
             return None
-        # Step aside and let the real finders (site-packages, editable installs) locate Gymnasium;
-        # asked directly, because importlib.util would cost milliseconds of start-up.
-        sys.meta_path.remove(self)
-        spec = None
-        for finder in sys.meta_path:
-            find_spec = getattr(finder, "find_spec", None)
-            spec = find_spec(fullname, path, target) if find_spec is not None else None
-            if spec is not None:
-                break
-        if spec is None or spec.loader is None:
+        # Ask the real finders (site-packages, editable installs) directly: importlib.util would
+        # cost milliseconds of start-up. The flag guards against a finder that asks sys.meta_path.
+        self._searching = True
+        try:
+            spec = None
+            for finder in list(sys.meta_path):
+                if getattr(finder, "spacegc_envs_hook", False):
+                    continue
+                find_spec = getattr(finder, "find_spec", None)
+                spec = find_spec(fullname, path, target) if find_spec is not None else None
+                if spec is not None:
+                    break
+        finally:
+            self._searching = False
+        loader = getattr(spec, "loader", None)
+        exec_module = getattr(loader, "exec_module", None)
+        if exec_module is None or getattr(exec_module, "spacegc_envs_hook", False):
             return spec
-        original_exec = spec.loader.exec_module
 
-        def exec_module(module):
-            original_exec(module)
-            register_envs()
+        def exec_module_then_register(module):
+            exec_module(module)
+            if getattr(module, "__name__", None) == "gymnasium":  # a loader may be shared
+                register_envs()
 
-        spec.loader.exec_module = exec_module
+        exec_module_then_register.spacegc_envs_hook = True
+        try:
+            loader.exec_module = exec_module_then_register
+        except (AttributeError, TypeError):  # a loader that takes no attributes: no hook there
+            pass
         return spec
 
 
 def register_when_gymnasium_loads() -> None:
-    """Register now if Gymnasium is loaded, otherwise as soon as it is imported."""
-    if "gymnasium" in sys.modules:
-        register_envs()
-    elif not any(isinstance(finder, _RegisterAfterGymnasiumLoads) for finder in sys.meta_path):
+    """Register now if Gymnasium is loaded, and again whenever it is (re)imported."""
+    if not any(getattr(finder, "spacegc_envs_hook", False) for finder in sys.meta_path):
         sys.meta_path.insert(0, _RegisterAfterGymnasiumLoads())
+    gymnasium = sys.modules.get("gymnasium")
+    # A Gymnasium still in its own __init__ (this import reached from there) is left to the hook.
+    if gymnasium is not None and not getattr(gymnasium.__spec__, "_initializing", False):
+        register_envs()
+
+
+def start_up() -> None:
+    """The ``.pth`` hook: install the finder, then leave ``sys.modules`` as it was.
+
+    Dropping the package from ``sys.modules`` keeps the documented explicit forms effective:
+    ``import spacegc_envs`` and ``make("spacegc_envs:...")`` run ``__init__`` as on a first
+    import, so they register whatever happened before. (The finder's methods keep their globals.)
+    """
+    register_when_gymnasium_loads()
+    for name in [name for name in sys.modules if name.partition(".")[0] == "spacegc_envs"]:
+        del sys.modules[name]
