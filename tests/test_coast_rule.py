@@ -121,3 +121,27 @@ def test_ten_thousand_extreme_valid_actions_in_integrated_mode(env_id):
             outcomes.add(info["outcome"])
             env.reset(seed=int(rng.integers(2**31)))
     assert outcomes  # episodes did end (the fuzz is not stuck in one)
+
+
+def test_the_near_zero_direction_benchmark_runs(capsys, tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    from spacegc_envs.gcnet import GCNet, save_gcnet
+
+    path = Path(__file__).parents[1] / "benchmarks" / "near_zero_direction.py"
+    spec = importlib.util.spec_from_file_location("near_zero_direction", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    network = GCNet.for_rl(7, 4)
+    save_gcnet(tmp_path / "net.npz", network, network.initial_parameters())
+    network_options = ["--network", str(tmp_path / "net.npz"), "--network-env", "SpaceGC/Psyche-v0"]
+    module.main(
+        ["--steps", "2", "--fuzz-steps", "40", "--envs", "SpaceGC/Psyche-v0", *network_options]
+    )
+    out = capsys.readouterr().out
+    row = next(line for line in out.splitlines() if line.startswith("| SpaceGC/Psyche-v0"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert all(float(c) > 0 for c in cells[1:8])
+    assert 1 <= int(cells[8]) < 100  # Taylor steps of the costliest step
+    assert "What the coast rule changes" in out and "| outcome |" in out
