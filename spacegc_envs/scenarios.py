@@ -146,13 +146,19 @@ class Scenario:
         return math.ceil(self.time_of_flight_limit_s / self.action_interval_s - 1e-9)
 
     def replace(self, **changes) -> Scenario:
-        """A copy with some fields changed; unknown names get a ``TypeError`` that lists the valid ones."""
+        """A copy with some fields changed; unknown names get a ``TypeError`` that lists the valid ones.
+
+        The message starts in Python's own words (``... got an unexpected keyword argument
+        'frameskip'``), which callers that probe optional keywords look for (TorchRL's ``GymEnv``
+        passes ``frameskip`` and drops it on that error).
+        """
         names = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(changes) - names)
+        unknown = [name for name in changes if name not in names]
         if unknown:
+            others = f" (and {', '.join(map(repr, unknown[1:]))})" if len(unknown) > 1 else ""
             raise TypeError(
-                f"unknown scenario option(s) {unknown} for scenario {self.name!r}; "
-                f"valid options are {sorted(names - {'name', 'title'})}"
+                f"scenario {self.name!r} got an unexpected keyword argument {unknown[0]!r}"
+                f"{others}; valid options are {sorted(names - {'name', 'title'})}"
             )
         return dataclasses.replace(self, **changes)
 
@@ -415,11 +421,22 @@ COMET_67P = Scenario(
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (GTOC11, EARTH_MARS, PSYCHE, COMET_67P)}
 
 
+def _name_key(name: str) -> str:
+    """``"SpaceGC/EarthMars-v0"``, ``"earth_mars"``, ``"Earth-Mars"`` -> ``"earthmars"``."""
+    key = str(name).strip().lower().removeprefix("spacegc/").removesuffix("-v0")
+    return key.replace("_", "").replace("-", "")
+
+
 def get_scenario(name: str | Scenario) -> Scenario:
-    """The scenario record of a name (``"gtoc11"``, ``"earth_mars"``, ``"psyche"``, ``"67p"``)."""
+    """The scenario record of a name (``"gtoc11"``, ``"earth_mars"``, ``"psyche"``, ``"67p"``).
+
+    Case-insensitive, ``-`` and ``_`` alike; the environment ids (``"SpaceGC/Psyche-v0"``) are
+    accepted too, as by every command of the command line.
+    """
     if isinstance(name, Scenario):
         return name
-    key = str(name).lower().replace("-", "_")
-    if key not in SCENARIOS:
-        raise ValueError(f"unknown scenario {name!r}; known scenarios are {sorted(SCENARIOS)}")
-    return SCENARIOS[key]
+    key = _name_key(name)
+    for scenario in SCENARIOS.values():
+        if _name_key(scenario.name) == key:
+            return scenario
+    raise ValueError(f"unknown scenario {name!r}; known scenarios are {sorted(SCENARIOS)}")
