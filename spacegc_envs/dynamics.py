@@ -5,7 +5,7 @@ the scenario's :class:`~spacegc_envs.scenarios.Units` (mu = 1, mass unit m0). Th
 heyoka expressions (a throttle in [0, 1] and a unit direction), so that the same system serves
 zero-order hold (runtime parameters, :func:`zoh_control`) and any other control law.
 
-Rotating frame, W = omega z (the standard accelerations; the paper prints a sign slip, see SPEC)::
+Rotating frame, W = omega z (the standard accelerations; the paper prints a sign slip: docs/deviations.md)::
 
     r' = v
     v' = -r / |r|^3 - 2 W x v - W x (W x r) + (c_T / m) alpha u

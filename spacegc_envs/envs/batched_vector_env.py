@@ -7,7 +7,7 @@ errors, reset options, network weights) whose integrations run together in one
 ``heyoka.taylor_adaptive_batch``. Heyoka's batch mode evaluates the Taylor recursion of all lanes
 with the same vector instructions, which is where the cost of the integrated policy lies: the
 3x32 network's order-15 Taylor step costs ~56 us alone and ~25 us per lane in a batch of 8 (this
-machine, compact mode; see the README).
+machine, compact mode; see docs/benchmarks.md).
 
 Each sub-environment's far-stage integrator (all of a rendezvous, the landings' stage outside the
 bounding sphere) is replaced by a :class:`BatchLane`, whose state and parameters are views of one

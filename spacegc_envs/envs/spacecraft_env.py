@@ -129,7 +129,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         self.terminal_events = build_terminal_events(s, self._target)
         # One integrator per event stage (two for the landings, see envs/events.py), each
         # compiled once. A network in the right-hand side is thousands of operations: compact
-        # mode compiles it in about a second (non-compact: 90 s cold); see the README.
+        # mode compiles it in about a second (non-compact: 90 s cold); see docs/benchmarks.md.
         integrated = self._control.name == "integrated"
         self._integrator_tolerance = (
             self._control.default_tolerance
