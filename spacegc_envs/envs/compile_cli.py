@@ -14,19 +14,49 @@ from __future__ import annotations
 import argparse
 import time
 
+from spacegc_envs._registration import env_id_argument
+
+CONTROL_MODES = ("zoh", "integrated", "impulsive")
+
+
+def _lane_count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive lane count, got {text!r}")
+    return value
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--env", nargs="+", default=None, help="ids (default: all four)")
-    parser.add_argument("--control-mode", default="integrated", help="zoh, integrated, impulsive")
+    parser.add_argument(
+        "--env",
+        nargs="+",
+        type=env_id_argument,
+        default=None,
+        metavar="ENV",
+        help="environment ids or scenario names, e.g. SpaceGC/Psyche-v0 or psyche "
+        "(default: all four)",
+    )
+    parser.add_argument(
+        "--control-mode",
+        default="integrated",
+        choices=CONTROL_MODES,
+        help="control mode to build (default integrated)",
+    )
     parser.add_argument(
         "--non-compact", action="store_true", help="integrator_compact_mode=False for the control"
     )
-    parser.add_argument("--tolerance", type=float, default=None, help="integrator_tolerance")
+    parser.add_argument(
+        "--tolerance", type=float, default=None, help="integrator_tolerance (default: the env's)"
+    )
     parser.add_argument(
         "--num-envs",
-        type=int,
+        type=_lane_count,
         nargs="*",
         default=[],
+        metavar="N",
         help="also build the batched vector env with these lane counts",
     )
 
@@ -35,12 +65,12 @@ def run(args: argparse.Namespace) -> int:
     import gymnasium as gym
     import heyoka as hy
 
-    import spacegc_envs
+    from spacegc_envs._registration import env_ids
 
     kwargs = {"control_mode": args.control_mode, "integrator_tolerance": args.tolerance}
     if args.non_compact:
         kwargs["integrator_compact_mode"] = False
-    for env_id in args.env or spacegc_envs.env_ids():
+    for env_id in args.env or env_ids():
         start = time.perf_counter()
         gym.make(env_id, **kwargs).close()
         print(f"{env_id}: environment built in {time.perf_counter() - start:.1f} s", flush=True)

@@ -15,6 +15,7 @@ import json
 import os
 import sys
 
+from spacegc_envs._registration import env_id_argument
 from spacegc_envs.wrappers.presets import EVALUATION_KINDS
 
 
@@ -34,12 +35,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--env",
         required=True,
-        help="environment id or scenario name (SpaceGC/EarthMars-v0, gtoc11, ...)",
+        type=env_id_argument,
+        metavar="ENV",
+        help="environment id or scenario name (SpaceGC/EarthMars-v0 or earth_mars, gtoc11, ...)",
     )
     parser.add_argument(
         "--policy",
         required=True,
-        help="'zemzev' (reference law), an SB3 model (.zip or sb3:PATH), or PREFIX:PATH of a registered loader (gcnet: issue 4)",
+        help="'zemzev' (the reference ZEM/ZEV law), an SB3 model (PATH.zip or sb3:PATH), or "
+        "gcnet:PATH (a saved G&CNET, .npz)",
     )
     parser.add_argument(
         "--sb3-algorithm", default="PPO", help="SB3 algorithm class of a .zip model (default PPO)"
@@ -124,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
             reference_time_of_flight_s=args.reference_time_of_flight_s,
             reference_final_mass_fraction=args.reference_final_mass_fraction,
         )
-    except (ValueError, NotImplementedError) as error:
+    except NotImplementedError as error:  # a policy or kind this scenario does not support
         print(f"spacegc-envs evaluate: error: {error}", file=sys.stderr)
         return 2
     output = args.output_dir or f"evaluation-{result.scenario.name}"

@@ -7,20 +7,41 @@ per bundle, seconds); without ``--quick`` the paper's bundle sizes (minutes to h
 from __future__ import annotations
 
 import argparse
+import os
+
+from spacegc_envs._registration import resolve_scenario_name
 
 QUICK_COUNT = 200
 
 
+def _scenario_or_file(text: str) -> str:
+    """A scenario name (any spelling of it or of its id), or an existing solution file."""
+    try:
+        return resolve_scenario_name(text)
+    except ValueError as error:
+        if os.path.isfile(text):
+            return text
+        raise argparse.ArgumentTypeError(f"{error}, or a solution .json file") from None
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "scenario", help="gtoc11, earth_mars, psyche or 67p (or a solution .json file)"
+        "scenario",
+        type=_scenario_or_file,
+        help="scenario name or environment id (gtoc11, earth_mars, psyche, 67p, "
+        "SpaceGC/Psyche-v0, ...), or a solution .json file",
     )
     parser.add_argument("--out", required=True, help="output directory (created)")
     parser.add_argument(
         "--quick", action="store_true", help=f"{QUICK_COUNT} trajectories per bundle"
     )
     parser.add_argument("--count", type=int, default=None, help="trajectories per bundle")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="random seed of the bundle perturbations (default 0; same seed, same data)",
+    )
     parser.add_argument("--chunk-size", type=int, default=50_000, help="rows per chunk file")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
