@@ -24,8 +24,9 @@ and integrations that never finish). The thrust never exceeds what the mass flow
 
 eps = 0.05 was chosen by measurement (benchmarks/near_zero_direction.py): with it a 1e-7 action
 costs what any other action costs in integrated mode on all four environments; 0.02 still cost
-1.7-2x and 0.01 3.5x on 67P, and the quartic form (rather than q / (q + eps^2)) keeps the change
-to ordinary actions 40x smaller for the same eps.
+1.7-2x and 0.01 3.5x on 67P; the quartic form keeps the change to ordinary actions 40-500x smaller
+(at abs(d) = 0.3 to 1) than the quadratic q / (q + eps^2) at the same eps, and sixth or eighth
+powers cost 1.7x again at 1e-7 (their poles lie closer to the real axis).
 """
 
 from __future__ import annotations
