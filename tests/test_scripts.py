@@ -245,11 +245,13 @@ def test_render_speed_table(capsys):
 
 
 # ------------------------------------------------------------------------------------ the rule
-def test_every_script_has_a_smoke_test_here():
+def test_every_script_has_a_smoke_test():
+    """Each script in benchmarks/, examples/, baselines/ is run by a test: here, or (for a script
+    that another test file covers) named in that file."""
     scripts = sorted(
         p.name
         for folder in ("benchmarks", "examples", "baselines")
         for p in (ROOT / folder).glob("*.py")
     )
-    text = Path(__file__).read_text()
-    assert [name for name in scripts if f'"{name}"' not in text] == []
+    tests = "".join(path.read_text() for path in sorted(TESTS.glob("test_*.py")))
+    assert [name for name in scripts if name not in tests] == []
