@@ -46,6 +46,11 @@ class PolicySpec:
         """What the provenance record says about the policy (name, type, file and its hash)."""
         return {"name": self.name, "type": type(self).__name__}
 
+    def integrated_network(self):
+        """``(GCNet, flat parameters)`` when the policy is a G&CNET that can fly inside the
+        equations of motion (integrated mode), else ``None``."""
+        return None
+
 
 @dataclass
 class ZemZevPolicy(PolicySpec):
@@ -186,6 +191,12 @@ class GCNetPolicy(PolicySpec):
         load_gcnet(self.path)  # refuse a malformed file here, not in a worker
         self.name = self.name or f"G&CNET ({os.path.basename(self.path)})"
         self.sha256 = file_sha256(self.path)
+
+    def integrated_network(self):
+        from spacegc_envs.gcnet import load_gcnet
+
+        network, flat, _ = load_gcnet(self.path)
+        return network, flat
 
     def build(self, scenario):
         from spacegc_envs.gcnet import load_gcnet

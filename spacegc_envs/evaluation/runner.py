@@ -11,8 +11,12 @@ generator from that seed (see :mod:`spacegc_envs.wrappers`), so a realisation de
 samples run. Results are sorted by sample index.
 
 Every kind runs in zero-order-hold mode at the preset's evaluation action interval dt_ZOH
-(1 day, 1 day, 15 s, 1 min), unless ``action_interval_s`` says otherwise; the nominal case is one
-episode (it has no randomness). Actions are clipped to the action space (as stable-baselines3
+(1 day, 1 day, 15 s, 1 min), unless ``action_interval_s`` says otherwise, except the kinds in
+``integrated_kinds`` (the benchmark protocol's nominal and IC, :mod:`spacegc_envs.evaluation.protocol`),
+or all kinds when ``env_kwargs`` say ``control_mode="integrated"``: there a G&CNET policy flies
+inside the equations of motion, its file's weights loaded into the integrator, as the pure network
+(each step's action is the network's own output, so no perturbation is held). The nominal case is
+one episode (it has no randomness). Actions are clipped to the action space (as stable-baselines3
 does). Parallel runs use a ``ProcessPoolExecutor`` with the "spawn" start method: heyoka's JIT
 state is not safe to fork, and each worker builds its environments once and reuses them.
 """
@@ -24,7 +28,7 @@ import math
 import multiprocessing
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from typing import Any
@@ -42,6 +46,7 @@ from spacegc_envs.wrappers.presets import (
     wrap_uncertainty,
 )
 
+BACKENDS = ("process", "ray")
 DEFAULT_SEED = 20250101
 DEFAULT_SAMPLES = 200
 KIND_CODES = {kind: code for code, kind in enumerate(EVALUATION_KINDS)}
@@ -125,6 +130,25 @@ class RunConfig:
     presets: UncertaintyPresets
     policy: PolicySpec
     record_trajectories: bool = True
+    # Kinds flown with the policy's network inside the equations of motion.
+    integrated_kinds: tuple[str, ...] = ()
+
+    def flight_mode(self, kind: str) -> str:
+        """``"integrated"`` (the G&CNET in the dynamics) or the env kwargs' control mode."""
+        if kind in self.integrated_kinds:
+            return "integrated"
+        return self.env_kwargs.get("control_mode", "zoh")
+
+    def env_kwargs_of(self, mode: str) -> dict[str, Any]:
+        if mode != "integrated":
+            return self.env_kwargs
+        network, parameters = self.policy.integrated_network()
+        return {
+            **self.env_kwargs,
+            "control_mode": "integrated",
+            "network": network,
+            "network_parameters": parameters,
+        }
 
 
 class _TrueStateRecorder(gym.Wrapper):
@@ -148,20 +172,25 @@ _WORKER_CONFIG: RunConfig | None = None
 
 
 def _setup(config: RunConfig, kind: str):
-    """(wrapped env, true-state recorder, policy) for one sample.
+    """(wrapped env, true-state recorder, policy) for one sample; the policy is ``None`` for an
+    integrated flight (the network inside the environment flies itself).
 
-    The base environment (a JIT compilation: up to tens of seconds for a landing's surface model)
-    and the policy are built once per process; the uncertainty wrappers, cheap, are built fresh
-    for every sample on top of it, after the previous stack's actuator faults are forgotten.
+    The base environment of each flight mode (a JIT compilation: up to tens of seconds for a
+    landing's surface model) and the policy are built once per process; the uncertainty wrappers,
+    cheap, are built fresh for every sample on top of it, after the previous stack's actuator
+    faults are forgotten.
     """
-    if "base" not in _CACHE:
-        base = gym.make(config.env_id, **config.env_kwargs)
-        _CACHE["base"] = (base, _TrueStateRecorder(base))
-        _CACHE["policy"] = config.policy.build(base.unwrapped.scenario)
-    base, recorder = _CACHE["base"]
+    mode = config.flight_mode(kind)
+    if mode not in _CACHE:
+        base = gym.make(config.env_id, **config.env_kwargs_of(mode))
+        _CACHE[mode] = (base, _TrueStateRecorder(base))
+    if mode != "integrated" and "policy" not in _CACHE:
+        _CACHE["policy"] = config.policy.build(_CACHE[mode][0].unwrapped.scenario)
+    base, recorder = _CACHE[mode]
     clear_actuator_faults(base)
     preset = None if kind == "nominal" else config.presets.of_kind(kind)
-    return wrap_uncertainty(recorder, kind, preset), recorder, _CACHE["policy"]
+    policy = None if mode == "integrated" else _CACHE["policy"]
+    return wrap_uncertainty(recorder, kind, preset), recorder, policy
 
 
 def run_sample(config: RunConfig, kind: str, sample: int, seed: int) -> SampleResult:
@@ -171,12 +200,17 @@ def run_sample(config: RunConfig, kind: str, sample: int, seed: int) -> SampleRe
     env, recorder, policy = _setup(config, kind)
     low, high = env.action_space.low, env.action_space.high
     observation, info = env.reset(seed=seed)
+    network_action = env.unwrapped.network_action if policy is None else None
     total = 0.0
     while True:
-        # The policy sees the observation and the clock only: the info of an OD-wrapped env also
-        # holds the true state, which a policy must not read.
-        clock = {"time_of_flight_s": info["time_of_flight_s"]}
-        action = np.clip(np.asarray(policy(observation, clock), dtype=np.float32), low, high)
+        if network_action is not None:
+            # The pure network, as a user flies it by hand: env.step(env.unwrapped.network_action())
+            action = network_action()
+        else:
+            # The policy sees the observation and the clock only: the info of an OD-wrapped env
+            # also holds the true state, which a policy must not read.
+            clock = {"time_of_flight_s": info["time_of_flight_s"]}
+            action = np.clip(np.asarray(policy(observation, clock), dtype=np.float32), low, high)
         observation, reward, terminated, truncated, info = env.step(action)
         total += float(reward)
         if terminated or truncated:
@@ -203,8 +237,9 @@ def run_sample(config: RunConfig, kind: str, sample: int, seed: int) -> SampleRe
 def _init_worker(config: RunConfig) -> None:
     global _WORKER_CONFIG
     # A new evaluation: what the cache holds was built for another configuration.
-    if "base" in _CACHE:
-        _CACHE["base"][0].close()
+    for value in _CACHE.values():
+        if isinstance(value, tuple):
+            value[0].close()
     _CACHE.clear()
     _WORKER_CONFIG = config
 
@@ -229,6 +264,9 @@ class EvaluationResult:
     results: list[SampleResult]
     wall_time_s: float
     processes: int
+    # The control mode each kind was flown in ("integrated": the G&CNET in the dynamics).
+    flight_modes: dict[str, str] = field(default_factory=dict)
+    backend: str = "process"
     reference_time_of_flight_s: float | None = None
     reference_final_mass_fraction: float | None = None
 
@@ -262,6 +300,9 @@ def evaluate(
     reference_time_of_flight_s: float | None = None,
     reference_final_mass_fraction: float | None = None,
     start_method: str = "spawn",
+    integrated_kinds: Sequence[str] = (),
+    sample_seeds: Callable[[str, int], int] | None = None,
+    backend: str = "process",
 ) -> EvaluationResult:
     """Monte Carlo evaluation of ``policy`` on ``env_id`` (an id or a scenario name).
 
@@ -272,9 +313,16 @@ def evaluate(
     ``env_kwargs`` go to ``gymnasium.make``. The reference optimum defaults to the scenario's
     ``reference_*`` fields. ``start_method`` of the worker processes: "spawn" (default) or
     "forkserver"; "fork" is refused (forking a process that has JIT-compiled heyoka code is unsafe).
+    ``integrated_kinds``: kinds a G&CNET policy flies inside the equations of motion (see the module
+    docstring); other policies fly them in zero-order hold. ``sample_seeds(kind, i)``: the reset
+    seed of each sample (default: :func:`sample_seed` with ``seed``). ``backend``: ``"process"``
+    (a process pool on this machine) or ``"ray"`` (Ray tasks on the cluster ``RAY_ADDRESS`` names,
+    or a local one; ``pip install "spacegc-envs[ray]"``): the same episodes, bit for bit.
     """
     if start_method not in ("spawn", "forkserver"):
         raise ValueError(f"start_method must be 'spawn' or 'forkserver', got {start_method!r}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if not (isinstance(samples, int) and samples >= 1):
         raise ValueError(f"samples must be a positive int, got {samples!r}")
     if processes is not None and not (isinstance(processes, int) and processes >= 1):
@@ -284,20 +332,38 @@ def evaluate(
     if not kinds:
         raise ValueError("no evaluation kinds given")
     env_kwargs = dict(env_kwargs or {})
-    if env_kwargs.get("control_mode", "zoh") == "integrated" and "OD" in kinds:
-        raise ValueError(
-            "kind 'OD' cannot act in control_mode='integrated' (the network inside the dynamics "
-            "reads the true state); leave OD out of kinds"
-        )
+    spec = resolve_policy(policy)
+    has_network = spec.integrated_network() is not None
+    if env_kwargs.get("control_mode", "zoh") == "integrated":
+        if "OD" in kinds:
+            raise ValueError(
+                "kind 'OD' cannot act in control_mode='integrated' (the network inside the "
+                "dynamics reads the true state); leave OD out of kinds"
+            )
+        if not has_network:
+            raise ValueError(
+                f"control_mode='integrated' flies a G&CNET inside the dynamics; policy "
+                f"{spec.name!r} has no network (use gcnet:PATH)"
+            )
+        integrated_kinds = kinds
+    unknown = set(integrated_kinds) - set(EVALUATION_KINDS) or set(integrated_kinds) & {"OD"}
+    if unknown:
+        raise ValueError(f"integrated_kinds {sorted(unknown)} cannot be flown integrated")
+    # Only a policy with a network can fly inside the dynamics; the others fly those kinds in
+    # zero-order hold (and the result says so in flight_modes).
+    integrated_kinds = tuple(k for k in kinds if k in integrated_kinds) if has_network else ()
     presets = presets or get_presets(scenario_name_of_env_id(env_id, **env_kwargs))
     if action_interval_s is not None:
         env_kwargs["action_interval_s"] = float(action_interval_s)
     env_kwargs.setdefault("action_interval_s", presets.evaluation_action_interval_s)
-    spec = resolve_policy(policy)
-    config = RunConfig(env_id, env_kwargs, presets, spec, record_trajectories)
+    config = RunConfig(env_id, env_kwargs, presets, spec, record_trajectories, integrated_kinds)
+    if sample_seeds is None:
+
+        def sample_seeds(kind: str, i: int) -> int:
+            return sample_seed(seed, kind, i)
 
     tasks = [
-        (kind, i, sample_seed(seed, kind, i))
+        (kind, i, int(sample_seeds(kind, i)))
         for kind in kinds
         for i in range(1 if kind == "nominal" else samples)
     ]
@@ -312,7 +378,9 @@ def evaluate(
         bar = tqdm(total=len(tasks), desc=f"evaluate {spec.name} on {env_id}", unit="episode")
     start = time.perf_counter()
     results: list[SampleResult] = []
-    if processes == 1:
+    if backend == "ray":
+        results = _run_on_ray(config, chunks, bar)
+    elif processes == 1:
         _init_worker(config)
         for tasks_chunk in chunks:
             results.extend(_run_chunk(tasks_chunk))
@@ -348,6 +416,8 @@ def evaluate(
         results=results,
         wall_time_s=wall,
         processes=processes,
+        flight_modes={kind: config.flight_mode(kind) for kind in kinds},
+        backend=backend,
         reference_time_of_flight_s=(
             scenario.reference_time_of_flight_s
             if reference_time_of_flight_s is None
@@ -359,3 +429,31 @@ def evaluate(
             else float(reference_final_mass_fraction)
         ),
     )
+
+
+def _run_on_ray(config: RunConfig, chunks: list, bar) -> list[SampleResult]:
+    """The chunks as Ray tasks (each worker process builds its environments once, as a pool's do);
+    on the cluster ``RAY_ADDRESS`` names, or a local one started here."""
+    try:
+        import ray
+    except ImportError as error:
+        raise ValueError('backend="ray" needs Ray: pip install "spacegc-envs[ray]"') from error
+    if not ray.is_initialized():
+        ray.init(address=os.environ.get("RAY_ADDRESS"), log_to_driver=False)
+    run_chunk = ray.remote(_run_chunk_with_config)
+    shared = ray.put(config)
+    pending = [run_chunk.remote(shared, chunk) for chunk in chunks]
+    results: list[SampleResult] = []
+    while pending:
+        done, pending = ray.wait(pending)
+        for chunk_results in ray.get(done):
+            results.extend(chunk_results)
+            if bar is not None:
+                bar.update(len(chunk_results))
+    return results
+
+
+def _run_chunk_with_config(config: RunConfig, tasks: list[tuple[str, int, int]]):
+    if _WORKER_CONFIG != config:
+        _init_worker(config)
+    return _run_chunk(tasks)

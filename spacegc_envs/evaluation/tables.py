@@ -193,13 +193,32 @@ def summary_markdown(result) -> str:
     return "\n".join(lines)
 
 
+def flight_description(result) -> str:
+    """How the kinds were flown: "Zero-order hold at dt = 15 s" or, per group of kinds,
+    "nominal, IC: G&CNET in the dynamics (integrated); ZOH, OD, EX: zero-order hold at dt = 15 s"."""
+    dt = f"dt = {result.scenario.action_interval_s:g} s"
+    labels = {
+        "integrated": "G&CNET in the dynamics (integrated)",
+        "zoh": f"zero-order hold at {dt}",
+    }
+    modes = {kind: result.flight_modes.get(kind, "zoh") for kind in result.kinds}
+    if set(modes.values()) == {"zoh"}:
+        return f"Zero-order hold at {dt}"
+    groups: dict[str, list[str]] = {}
+    for kind, mode in modes.items():
+        groups.setdefault(mode, []).append(kind)
+    return "; ".join(
+        f"{', '.join(kinds)}: {labels.get(mode, f'{mode} mode at {dt}')}"
+        for mode, kinds in groups.items()
+    )
+
+
 def to_markdown(result, provenance: dict[str, Any] | None = None) -> str:
     """The three tables as one Markdown document (with a short provenance note)."""
-    s = result.scenario
     parts = [
         f"# Monte Carlo evaluation: {result.policy.name} on {result.env_id}",
         "",
-        f"Zero-order hold at dt = {s.action_interval_s:g} s; {result.samples} samples per kind; "
+        f"{flight_description(result)}; {result.samples} samples per kind; "
         f"base seed {result.base_seed}. Reference optimum: Scenario.reference_* "
         "(at the target, not at the event) unless overridden.",
         "",
@@ -231,6 +250,7 @@ def to_json_dict(result, provenance: dict[str, Any] | None = None) -> dict[str, 
         "nominal": nominal_rows(result),
         "stochastic": stochastic_rows(result),
         "summary": summary_rows(result),
+        "flight_modes": dict(result.flight_modes),
         "samples": [r.as_dict() for r in result.results],
         "provenance": provenance or {},
     }
