@@ -184,3 +184,13 @@ def test_render_speed_script_runs_and_prints_timings():
     row = next(line for line in out.splitlines() if line.startswith("SpaceGC/EarthMars-v0"))
     first, median = (float(x) for x in row.split()[1:3])
     assert first > 0 and median > 0
+
+
+def test_render_with_a_time_draws_the_moving_target_and_the_clock():
+    env, frames = _fly_rendering("SpaceGC/EarthMars-v0", 3)
+    base = env.unwrapped
+    args = (base.scenario, np.array(base._trajectory), base._target, base.surface_for_plots())
+    with_time = rendering.plot_trajectory(*args, time=base._integrator.time)
+    renderer = rendering._RENDERERS[base._target]
+    assert renderer.clock and len(renderer._targets[0].get_xdata()) == 1
+    assert with_time.shape == frames[-1].shape and (with_time != frames[-1]).any()
