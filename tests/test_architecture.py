@@ -24,6 +24,7 @@ LAYERS = {
     "wrappers": 4,
     "expert": 4,
     "evaluation": 5,
+    "integrations": 5,
     "demo": 5,
     "cli": 6,
     "__main__": 7,
