@@ -1,4 +1,4 @@
-"""Registration of the SpaceGC environment ids with Gymnasium, and the one name resolver.
+"""Registration of the SpaceGC environment ids with Gymnasium.
 
 This module must stay import-light: the ``spacegc_envs_autoregister.pth`` hook imports it at
 interpreter start-up in every Python process (through the package's light ``__init__``), so it
@@ -25,12 +25,12 @@ import sys
 NAMESPACE = "SpaceGC"
 VERSION = 0
 
-# id name -> (environment class in ``spacegc_envs.envs.scenario_envs``, scenario name)
-ENVIRONMENTS: dict[str, tuple[str, str]] = {
-    "GTOC11": ("GTOC11Env", "gtoc11"),
-    "EarthMars": ("EarthMarsEnv", "earth_mars"),
-    "Psyche": ("PsycheEnv", "psyche"),
-    "67P": ("Comet67PEnv", "67p"),
+# id name -> environment class in ``spacegc_envs.envs.scenario_envs`` (scenarios.ENV_IDS: the same)
+ENVIRONMENTS: dict[str, str] = {
+    "GTOC11": "GTOC11Env",
+    "EarthMars": "EarthMarsEnv",
+    "Psyche": "PsycheEnv",
+    "67P": "Comet67PEnv",
 }
 
 
@@ -38,85 +38,11 @@ def env_ids() -> list[str]:
     return [f"{NAMESPACE}/{name}-v{VERSION}" for name in ENVIRONMENTS]
 
 
-def scenario_names() -> list[str]:
-    return [scenario for _, scenario in ENVIRONMENTS.values()]
-
-
-def _name_key(name: str) -> str:
-    """``"SpaceGC/EarthMars-v0"``, ``"earth_mars"``, ``"Earth-Mars"`` -> ``"earthmars"``."""
-    key = str(name).strip().lower().removeprefix(f"{NAMESPACE.lower()}/")
-    key = key.removesuffix(f"-v{VERSION}")
-    return key.replace("_", "").replace("-", "")
-
-
-def _entry_of(name: str) -> str | None:
-    """The id name (``"EarthMars"``) of any accepted spelling, or None."""
-    key = _name_key(name)
-    for id_name in ENVIRONMENTS:
-        if _name_key(id_name) == key:
-            return id_name
-    return None
-
-
-def _unknown_name(name: str, what: str) -> ValueError:
-    return ValueError(
-        f"unknown {what} {name!r}; valid names are the ids {', '.join(env_ids())} or the "
-        f"scenario names {', '.join(scenario_names())} (case-insensitive)"
-    )
-
-
-def resolve_env_id(name: str, *, other_registered: bool = True) -> str:
-    """The Gymnasium id of an environment name, as every command line option takes it.
-
-    Accepts the ids (``SpaceGC/Psyche-v0``) and the scenario names (``psyche``, ``earth_mars``,
-    ``67p``, ``gtoc11``), case-insensitive, ``-`` and ``_`` alike; with ``other_registered``, also
-    any other id registered with Gymnasium, exactly as registered (a user's variant). Anything
-    else raises a ``ValueError`` that lists the valid names.
-    """
-    id_name = _entry_of(name)
-    if id_name is not None:
-        return f"{NAMESPACE}/{id_name}-v{VERSION}"
-    if other_registered:
-        from gymnasium.envs.registration import registry
-
-        if name in registry:
-            return name
-    raise _unknown_name(name, "environment")
-
-
-def resolve_scenario_name(name: str) -> str:
-    """The scenario name (``"psyche"``) of a scenario name or SpaceGC id, case-insensitive."""
-    id_name = _entry_of(name)
-    if id_name is None:
-        raise _unknown_name(name, "scenario")
-    return ENVIRONMENTS[id_name][1]
-
-
-def env_id_argument(text: str) -> str:
-    """``argparse`` ``type=`` of every command line option that names an environment."""
-    try:
-        return resolve_env_id(text)
-    except ValueError as error:
-        import argparse  # loaded already where this runs: a command line is being parsed
-
-        raise argparse.ArgumentTypeError(str(error)) from None
-
-
-def scenario_argument(text: str) -> str:
-    """``argparse`` ``type=`` of every command line option that names a scenario."""
-    try:
-        return resolve_scenario_name(text)
-    except ValueError as error:
-        import argparse
-
-        raise argparse.ArgumentTypeError(str(error)) from None
-
-
 def register_envs() -> None:
     """Register the four ids with Gymnasium; a second call does nothing (and warns nothing)."""
     from gymnasium.envs.registration import register, registry
 
-    for name, (class_name, _) in ENVIRONMENTS.items():
+    for name, class_name in ENVIRONMENTS.items():
         env_id = f"{NAMESPACE}/{name}-v{VERSION}"
         if env_id in registry:
             continue

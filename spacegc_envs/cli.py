@@ -4,7 +4,7 @@ Each command lives in the module that owns its capability; this file only dispat
 command's module only when that command runs, so ``spacegc-envs --help`` stays instant.
 
 Every command takes environments as ids or scenario names alike (``SpaceGC/Psyche-v0``,
-``psyche``; case-insensitive: ``spacegc_envs._registration.resolve_env_id``), and reports a user's
+``psyche``; case-insensitive: ``spacegc_envs.scenarios.resolve_env_id``), and reports a user's
 mistake (a bad name, a missing file, a bad option value) the way argparse does, as
 ``spacegc-envs <command>: error: ...`` and exit status 2, without a traceback.
 """

@@ -421,22 +421,76 @@ COMET_67P = Scenario(
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (GTOC11, EARTH_MARS, PSYCHE, COMET_67P)}
 
 
+# The Gymnasium id of each scenario (the ids that ``spacegc_envs._registration`` registers).
+ENV_IDS: dict[str, str] = {
+    "gtoc11": "SpaceGC/GTOC11-v0",
+    "earth_mars": "SpaceGC/EarthMars-v0",
+    "psyche": "SpaceGC/Psyche-v0",
+    "67p": "SpaceGC/67P-v0",
+}
+
+
 def _name_key(name: str) -> str:
     """``"SpaceGC/EarthMars-v0"``, ``"earth_mars"``, ``"Earth-Mars"`` -> ``"earthmars"``."""
     key = str(name).strip().lower().removeprefix("spacegc/").removesuffix("-v0")
     return key.replace("_", "").replace("-", "")
 
 
+def _scenario_name_of(name: str) -> str | None:
+    key = _name_key(name)
+    return next((scenario for scenario in SCENARIOS if _name_key(scenario) == key), None)
+
+
+def _unknown_name(name: str, what: str) -> ValueError:
+    return ValueError(
+        f"unknown {what} {name!r}; valid names are the ids {', '.join(ENV_IDS.values())} or the "
+        f"scenario names {', '.join(ENV_IDS)} (case-insensitive)"
+    )
+
+
 def get_scenario(name: str | Scenario) -> Scenario:
     """The scenario record of a name (``"gtoc11"``, ``"earth_mars"``, ``"psyche"``, ``"67p"``).
 
-    Case-insensitive, ``-`` and ``_`` alike; the environment ids (``"SpaceGC/Psyche-v0"``) are
-    accepted too, as by every command of the command line.
+    Any spelling that :func:`resolve_scenario_name` takes: case-insensitive, ``-`` and ``_``
+    alike, and the environment ids (``"SpaceGC/Psyche-v0"``) too.
     """
     if isinstance(name, Scenario):
         return name
-    key = _name_key(name)
-    for scenario in SCENARIOS.values():
-        if _name_key(scenario.name) == key:
-            return scenario
-    raise ValueError(f"unknown scenario {name!r}; known scenarios are {sorted(SCENARIOS)}")
+    return SCENARIOS[resolve_scenario_name(name)]
+
+
+def resolve_scenario_name(name: str) -> str:
+    """The scenario name (``"psyche"``) of a scenario name or SpaceGC id, case-insensitive."""
+    scenario = _scenario_name_of(name)
+    if scenario is None:
+        raise _unknown_name(name, "scenario")
+    return scenario
+
+
+def resolve_env_id(name: str, *, other_registered: bool = True) -> str:
+    """The Gymnasium id of an environment name: the one resolver of every command line option.
+
+    Takes the ids (``SpaceGC/Psyche-v0``) and the scenario names (``psyche``, ``earth_mars``,
+    ``67p``, ``gtoc11``), case-insensitive, ``-`` and ``_`` alike; with ``other_registered``, also
+    any other id registered with Gymnasium, exactly as registered (a user's variant). Anything
+    else raises a ``ValueError`` that lists the valid names.
+    """
+    scenario = _scenario_name_of(name)
+    if scenario is not None:
+        return ENV_IDS[scenario]
+    if other_registered:
+        from gymnasium.envs.registration import registry
+
+        if name in registry:
+            return name
+    raise _unknown_name(name, "environment")
+
+
+def env_id_argument(text: str) -> str:
+    """``argparse`` ``type=`` of every command line option that names an environment."""
+    import argparse
+
+    try:
+        return resolve_env_id(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None

@@ -11,8 +11,8 @@ import pytest
 
 import spacegc_envs
 from spacegc_envs import cli
-from spacegc_envs._registration import env_ids, resolve_env_id, resolve_scenario_name
-from spacegc_envs.scenarios import get_scenario
+from spacegc_envs._registration import env_ids
+from spacegc_envs.scenarios import ENV_IDS, get_scenario, resolve_env_id, resolve_scenario_name
 
 SPELLINGS = {
     "SpaceGC/GTOC11-v0": ["gtoc11", "GTOC11", "spacegc/gtoc11-v0", "GTOC11-v0"],
@@ -29,7 +29,8 @@ SCENARIOS = {
 
 
 def test_every_spelling_resolves_to_the_id_and_the_scenario():
-    assert sorted(SPELLINGS) == sorted(env_ids())
+    assert sorted(SPELLINGS) == sorted(env_ids()) == sorted(ENV_IDS.values())
+    assert {ENV_IDS[scenario]: scenario for scenario in ENV_IDS} == SCENARIOS
     for env_id, spellings in SPELLINGS.items():
         for name in spellings:
             assert resolve_env_id(name) == env_id, name
@@ -145,8 +146,10 @@ def test_compile_reports_a_bad_option_value(capsys):
 def test_evaluate_reports_a_bad_env_keyword(capsys):
     err = run_error(
         capsys,
-        ["evaluate", "--env", "psyche", "--policy", "zemzev", "--env-kwarg", "warp_drive=1"]
-        + ["--samples", "1", "--processes", "1", "--no-progress"],
+        [
+            *["evaluate", "--env", "psyche", "--policy", "zemzev", "--env-kwarg", "warp_drive=1"],
+            *["--samples", "1", "--processes", "1", "--no-progress"],
+        ],
     )
     assert err.startswith("spacegc-envs evaluate: error: ")
     assert "unexpected keyword argument 'warp_drive'" in err and "valid options" in err

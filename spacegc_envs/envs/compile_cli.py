@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from spacegc_envs._registration import env_id_argument
+from spacegc_envs.scenarios import env_id_argument
 
 CONTROL_MODES = ("zoh", "integrated", "impulsive")
 

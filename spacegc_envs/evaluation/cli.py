@@ -15,7 +15,7 @@ import json
 import os
 import sys
 
-from spacegc_envs._registration import env_id_argument
+from spacegc_envs.scenarios import env_id_argument
 from spacegc_envs.wrappers.presets import EVALUATION_KINDS
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from spacegc_envs._registration import resolve_scenario_name
+from spacegc_envs.scenarios import resolve_scenario_name
 
 QUICK_COUNT = 200
 
