@@ -56,7 +56,7 @@ def fly(env_id: str, seed: int = 0, dense: bool = False):
         if terminated or truncated:
             wall = time.perf_counter() - start
             if dense:
-                states = list(env.unwrapped._trajectory)
+                states = list(env.unwrapped.rendered_path())
             return env.unwrapped, np.array(states), info, total, wall
 
 

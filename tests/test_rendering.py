@@ -189,8 +189,11 @@ def test_render_speed_script_runs_and_prints_timings():
 def test_render_with_a_time_draws_the_moving_target_and_the_clock():
     env, frames = _fly_rendering("SpaceGC/EarthMars-v0", 3)
     base = env.unwrapped
-    args = (base.scenario, np.array(base._trajectory), base._target, base.surface_for_plots())
+    args = (base.scenario, base.rendered_path(), base._target, base.surface_for_plots())
+    # render() passes the env's time: its frame is the plot with the time.
     with_time = rendering.plot_trajectory(*args, time=base._integrator.time)
     renderer = rendering._RENDERERS[base._target]
     assert renderer.clock and len(renderer._targets[0].get_xdata()) == 1
-    assert with_time.shape == frames[-1].shape and (with_time != frames[-1]).any()
+    np.testing.assert_array_equal(with_time, frames[-1])
+    without_time = rendering.plot_trajectory(*args)
+    assert without_time.shape == frames[-1].shape and (without_time != frames[-1]).any()

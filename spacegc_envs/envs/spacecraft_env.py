@@ -281,8 +281,19 @@ class SpacecraftGuidanceEnv(gym.Env):
         from spacegc_envs.rendering import plot_trajectory
 
         return plot_trajectory(
-            self.scenario, np.array(self._trajectory), self._target, self.surface_for_plots()
+            self.scenario,
+            self.rendered_path(),
+            self._target,
+            self.surface_for_plots(),
+            time=self._integrator.time,
         )
+
+    def rendered_path(self) -> np.ndarray:
+        """The episode's path so far (non-dimensional states, one row each), sampled densely from
+        the integrator's continuous output: kept only with ``render_mode="rgb_array"``."""
+        if self.render_mode is None:
+            raise RuntimeError("the path is kept only with render_mode='rgb_array'")
+        return np.array(self._trajectory)
 
     def surface_for_plots(self):
         """``(surface model, event level in m)`` for the landings, else ``None``."""
