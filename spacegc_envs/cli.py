@@ -25,6 +25,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "spacegc_envs.evaluation.cli",
         "Monte Carlo evaluation of a policy (paper's tables)",
     ),
+    "benchmark": (
+        "spacegc_envs.evaluation.benchmark_cli",
+        "run the benchmark protocol on a policy and write a result record",
+    ),
+    "leaderboard": (
+        "spacegc_envs.evaluation.leaderboard",
+        "validate result records and render the ranked leaderboard",
+    ),
     "generate": ("spacegc_envs.expert.generate_cli", "generate optimal examples (BGOE) for BC"),
     "compile": (
         "spacegc_envs.envs.compile_cli",

@@ -29,7 +29,9 @@ COLUMNS = (
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("demo_trajectories.png"), help="PNG path")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--seed", type=int, default=0, help="reset seed of every environment (default 0)"
+    )
 
 
 def fly(env_id: str, seed: int = 0, dense: bool = False):

@@ -371,7 +371,8 @@ class BatchedVectorEnv(VectorEnv):
         return tuple(env.render() for env in self.envs)
 
     def close_extras(self, **kwargs: Any) -> None:
-        for env in self.envs:
+        # Gymnasium 1.2's VectorEnv.__del__ closes an env whose __init__ raised: no lanes then.
+        for env in getattr(self, "envs", ()):
             env.close()
 
 

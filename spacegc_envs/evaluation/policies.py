@@ -214,11 +214,57 @@ class GCNetPolicy(PolicySpec):
 POLICY_LOADERS["gcnet"] = GCNetPolicy
 
 
+@dataclass
+class ImportedPolicy(PolicySpec):
+    """Any importable callable on observations, named ``"package.module:attribute"`` (imported
+    in each worker, so it travels as its name): ``f(observation)`` or ``f(observation, info)``.
+    An attribute that is a class or factory is not called for you: name the callable itself."""
+
+    target: str
+    name: str = field(default="")
+
+    def __post_init__(self) -> None:
+        self.function()  # refuse a bad name here, not in a worker
+        self.name = self.name or self.target
+
+    def function(self) -> Callable:
+        import importlib
+
+        module_name, sep, attribute = self.target.partition(":")
+        if not (sep and module_name and attribute):
+            raise ValueError(f"module policy {self.target!r} must be 'package.module:callable'")
+        try:
+            value = importlib.import_module(module_name)
+        except ImportError as error:
+            raise ValueError(
+                f"module policy {self.target!r}: cannot import {module_name!r}: {error}"
+            ) from None
+        for part in attribute.split("."):
+            if not hasattr(value, part):
+                raise ValueError(
+                    f"module policy {self.target!r}: {module_name} has no {attribute!r}"
+                )
+            value = getattr(value, part)
+        if not callable(value):
+            raise ValueError(f"module policy {self.target!r} is not callable")
+        return value
+
+    def build(self, scenario):
+        return CallablePolicy(self.function()).build(scenario)
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "callable": self.target}
+
+
+POLICY_LOADERS["module"] = ImportedPolicy
+
+
 def resolve_policy(policy: Any, *, sb3_algorithm: str = "PPO") -> PolicySpec:
     """A :class:`PolicySpec` from what a user gives.
 
     ``"zemzev"``; ``"sb3:model.zip"`` or a path ending in ``.zip`` (SB3, ``sb3_algorithm``);
-    ``"<prefix>:<path>"`` for a registered loader (``"gcnet:net.npz"``: a saved G&CNET); a PolicySpec; an SB3
+    ``"<prefix>:<path>"`` for a registered loader (``"gcnet:net.npz"``: a saved G&CNET;
+    ``"module:package.module:callable"``: an importable callable); a PolicySpec; an SB3
     model object (anything with ``predict`` and ``save``); or a callable on observations.
     """
     if isinstance(policy, PolicySpec):
@@ -235,8 +281,9 @@ def resolve_policy(policy: Any, *, sb3_algorithm: str = "PPO") -> PolicySpec:
         if text.endswith(".zip"):
             return SB3Policy(text, algorithm=sb3_algorithm)
         raise ValueError(
-            f"unknown policy {text!r}: use 'zemzev', 'sb3:<model.zip>', a .zip path, or "
-            f"'<prefix>:<path>' with a registered prefix {sorted(POLICY_LOADERS)}"
+            f"unknown policy {text!r}: use 'zemzev', 'sb3:<model.zip>', a .zip path, "
+            f"'gcnet:<file.npz>', 'module:<package.module>:<callable>', or another registered "
+            f"prefix {sorted(POLICY_LOADERS)}"
         )
     if hasattr(policy, "predict") and hasattr(policy, "save"):
         return sb3_model_policy(policy)

@@ -377,27 +377,12 @@ def evaluate(
 
         bar = tqdm(total=len(tasks), desc=f"evaluate {spec.name} on {env_id}", unit="episode")
     start = time.perf_counter()
-    results: list[SampleResult] = []
-    if backend == "ray":
-        results = _run_on_ray(config, chunks, bar)
-    elif processes == 1:
-        _init_worker(config)
-        for tasks_chunk in chunks:
-            results.extend(_run_chunk(tasks_chunk))
-            if bar is not None:
-                bar.update(len(tasks_chunk))
-    else:
-        context = multiprocessing.get_context(start_method)
-        with ProcessPoolExecutor(
-            processes, mp_context=context, initializer=_init_worker, initargs=(config,)
-        ) as pool:
-            futures = [pool.submit(_run_chunk, c) for c in chunks]
-            for future in as_completed(futures):
-                results.extend(future.result())
-                if bar is not None:
-                    bar.update(len(future.result()))
-    if bar is not None:
-        bar.close()
+    try:
+        results = _run_chunks(config, chunks, processes, start_method, backend, bar)
+    finally:
+        # Closed on errors too, so that an error message does not land on the bar's line.
+        if bar is not None:
+            bar.close()
     wall = time.perf_counter() - start
     results.sort(key=lambda r: (KIND_CODES[r.kind], r.sample))
 
@@ -429,6 +414,32 @@ def evaluate(
             else float(reference_final_mass_fraction)
         ),
     )
+
+
+def _run_chunks(
+    config: RunConfig, chunks: list, processes: int, start_method: str, backend: str, bar
+) -> list[SampleResult]:
+    """Every chunk's samples, on the backend (in this process when ``processes`` is 1)."""
+    if backend == "ray":
+        return _run_on_ray(config, chunks, bar)
+    results: list[SampleResult] = []
+    if processes == 1:
+        _init_worker(config)
+        for tasks_chunk in chunks:
+            results.extend(_run_chunk(tasks_chunk))
+            if bar is not None:
+                bar.update(len(tasks_chunk))
+        return results
+    context = multiprocessing.get_context(start_method)
+    with ProcessPoolExecutor(
+        processes, mp_context=context, initializer=_init_worker, initargs=(config,)
+    ) as pool:
+        futures = [pool.submit(_run_chunk, c) for c in chunks]
+        for future in as_completed(futures):
+            results.extend(future.result())
+            if bar is not None:
+                bar.update(len(future.result()))
+    return results
 
 
 def _run_on_ray(config: RunConfig, chunks: list, bar) -> list[SampleResult]:
