@@ -1,5 +1,5 @@
 """The shipped Psyche and 67P surface models: metadata, targets, far field, and (when the public
-public meshes are found beside the checkout or at $SPACEGC_SHARED_MESHES) the errors at the real vertices."""
+meshes are found beside the checkout or at $SPACEGC_SHARED_MESHES) the errors at the real vertices."""
 
 from __future__ import annotations
 
