@@ -17,6 +17,7 @@ LAYERS = {
     "bodies": 1,
     "gcnet": 1,
     "control": 1,
+    "policies": 2,
     "rewards": 2,
     "rendering": 2,
     "guidance": 2,

@@ -54,6 +54,19 @@ _INTEGRATOR_TEMPLATES: dict = {}
 _MAX_TEMPLATES = 64
 
 
+def _shipped_network(method: str, scenario: str, network_parameters) -> tuple[GCNet, np.ndarray]:
+    """``network="bc"`` (or another method): the G&CNET shipped for ``scenario``."""
+    if network_parameters is not None:
+        raise ValueError(
+            f"network={method!r} names a shipped network, which brings its own weights; "
+            "leave network_parameters out"
+        )
+    from spacegc_envs.policies import load
+
+    shipped = load(method, scenario)
+    return shipped.network, shipped.parameters
+
+
 class SpacecraftGuidanceEnv(gym.Env):
     """A spacecraft guided to a target under a point-mass gravity field (see the scenario classes).
 
@@ -61,7 +74,9 @@ class SpacecraftGuidanceEnv(gym.Env):
     ``"rgb_array"``), ``control_mode`` (``"zoh"``, ``"integrated"`` or ``"impulsive"``: see
     :mod:`spacegc_envs.envs.control_modes`), ``network`` and ``network_parameters`` (the
     integrated mode's :class:`~spacegc_envs.gcnet.GCNet` and its flat weights or torch module;
-    default the paper's RL architecture with deterministic initial weights), ``observation_dtype``
+    default the paper's RL architecture with deterministic initial weights; ``network="bc"``
+    flies the package's trained network of that method for this scenario,
+    :mod:`spacegc_envs.policies`), ``observation_dtype``
     (default float32),
     ``integrator_tolerance`` (heyoka's ``tol``; default machine epsilon, and 1e-12 in integrated
     mode, where each Taylor order of the network is expensive: see
@@ -123,6 +138,8 @@ class SpacecraftGuidanceEnv(gym.Env):
         u = self.units
         self._target = scenario_target(s)
         self._fuel_optimal = s.objective == "mass"
+        if isinstance(network, str):
+            network, network_parameters = _shipped_network(network, s.name, network_parameters)
         self._control = make_control_mode(
             control_mode, self.constants, self._fuel_optimal, network, network_parameters
         )

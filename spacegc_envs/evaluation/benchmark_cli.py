@@ -115,7 +115,9 @@ def _policy_block(spec) -> dict[str, Any]:
 
 
 def _check_network_fits(spec, env_id: str) -> None:
-    network = spec.integrated_network()
+    from spacegc_envs.wrappers.presets import scenario_name_of_env_id
+
+    network = spec.integrated_network(scenario_name_of_env_id(env_id))
     if network is None:
         return
     import gymnasium as gym

@@ -46,9 +46,9 @@ class PolicySpec:
         """What the provenance record says about the policy (name, type, file and its hash)."""
         return {"name": self.name, "type": type(self).__name__}
 
-    def integrated_network(self):
+    def integrated_network(self, scenario: str):
         """``(GCNet, flat parameters)`` when the policy is a G&CNET that can fly inside the
-        equations of motion (integrated mode), else ``None``."""
+        equations of motion (integrated mode) of ``scenario`` (a name), else ``None``."""
         return None
 
 
@@ -192,7 +192,7 @@ class GCNetPolicy(PolicySpec):
         self.name = self.name or f"G&CNET ({os.path.basename(self.path)})"
         self.sha256 = file_sha256(self.path)
 
-    def integrated_network(self):
+    def integrated_network(self, scenario: str):
         from spacegc_envs.gcnet import load_gcnet
 
         network, flat, _ = load_gcnet(self.path)
@@ -212,6 +212,40 @@ class GCNetPolicy(PolicySpec):
 
 
 POLICY_LOADERS["gcnet"] = GCNetPolicy
+
+# The trained networks shipped in the package (spacegc_envs.policies), by method name.
+SHIPPED_METHODS = ("bc", "ppo")
+
+
+@dataclass
+class ShippedPolicy(PolicySpec):
+    """A G&CNET shipped with the package (``"bc"``, ``"ppo"``): each environment flies its own
+    (``spacegc_envs.policies.load(method, scenario)``), as a :class:`GCNetPolicy` does."""
+
+    method: str
+    name: str = field(default="")
+
+    def __post_init__(self) -> None:
+        self.name = self.name or f"shipped {self.method.upper()} G&CNET"
+
+    def _shipped(self, scenario: str):
+        from spacegc_envs.policies import load
+
+        return load(self.method, scenario)
+
+    def integrated_network(self, scenario: str):
+        shipped = self._shipped(scenario)
+        return shipped.network, shipped.parameters
+
+    def build(self, scenario):
+        shipped = self._shipped(scenario.name)
+        layers = shipped.network.unflatten(shipped.parameters)
+        return lambda observation, info: shipped.network.numpy_forward_layers(
+            observation, layers
+        ).astype(np.float32)
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "method": self.method}
 
 
 @dataclass
@@ -273,6 +307,8 @@ def resolve_policy(policy: Any, *, sb3_algorithm: str = "PPO") -> PolicySpec:
         text = os.fspath(policy)
         if text.lower() in ("zemzev", "zem/zev", "zem-zev"):
             return ZemZevPolicy()
+        if text.lower() in SHIPPED_METHODS:
+            return ShippedPolicy(text.lower())
         prefix, _, rest = text.partition(":")
         if rest and prefix == "sb3":
             return SB3Policy(rest, algorithm=sb3_algorithm)
@@ -281,7 +317,8 @@ def resolve_policy(policy: Any, *, sb3_algorithm: str = "PPO") -> PolicySpec:
         if text.endswith(".zip"):
             return SB3Policy(text, algorithm=sb3_algorithm)
         raise ValueError(
-            f"unknown policy {text!r}: use 'zemzev', 'sb3:<model.zip>', a .zip path, "
+            f"unknown policy {text!r}: use 'zemzev', a shipped network {SHIPPED_METHODS}, "
+            f"'sb3:<model.zip>', a .zip path, "
             f"'gcnet:<file.npz>', 'module:<package.module>:<callable>', or another registered "
             f"prefix {sorted(POLICY_LOADERS)}"
         )

@@ -142,7 +142,9 @@ class RunConfig:
     def env_kwargs_of(self, mode: str) -> dict[str, Any]:
         if mode != "integrated":
             return self.env_kwargs
-        network, parameters = self.policy.integrated_network()
+        network, parameters = self.policy.integrated_network(
+            scenario_name_of_env_id(self.env_id, **self.env_kwargs)
+        )
         return {
             **self.env_kwargs,
             "control_mode": "integrated",
@@ -333,7 +335,8 @@ def evaluate(
         raise ValueError("no evaluation kinds given")
     env_kwargs = dict(env_kwargs or {})
     spec = resolve_policy(policy)
-    has_network = spec.integrated_network() is not None
+    scenario_name = scenario_name_of_env_id(env_id, **env_kwargs)
+    has_network = spec.integrated_network(scenario_name) is not None
     if env_kwargs.get("control_mode", "zoh") == "integrated":
         if "OD" in kinds:
             raise ValueError(
@@ -352,7 +355,7 @@ def evaluate(
     # Only a policy with a network can fly inside the dynamics; the others fly those kinds in
     # zero-order hold (and the result says so in flight_modes).
     integrated_kinds = tuple(k for k in kinds if k in integrated_kinds) if has_network else ()
-    presets = presets or get_presets(scenario_name_of_env_id(env_id, **env_kwargs))
+    presets = presets or get_presets(scenario_name)
     if action_interval_s is not None:
         env_kwargs["action_interval_s"] = float(action_interval_s)
     env_kwargs.setdefault("action_interval_s", presets.evaluation_action_interval_s)
