@@ -221,3 +221,36 @@ def test_objectives_must_agree_across_records(records_dir, tmp_path, capsys):
     )
     line = _refused(parse(str(records_dir)), capsys, tmp_path / "x.md")
     assert "environments[0].objective: 'mass', while a_strong.json has 'time'" in line
+
+
+def reference_record():
+    record = make_record(name="Reference optimum", kinds=("nominal",), nominal_tof=REF_TOF)
+    record["policy"].update(type="ReferenceOptimum", file=None, sha256=None)
+    for env in record["environments"]:
+        env["kinds"]["nominal"] = {"control_mode": "reference", "action_interval_s": None}
+    return record
+
+
+def test_a_reference_entry_is_shown_first_and_not_ranked(records_dir):
+    write_record(reference_record(), records_dir / "0_reference.json")
+    md = lb.render(lb.load_records(records_dir), reps=REPS)
+    rows = table_rows(md, "SpaceGC/EarthMars-v0 (time objective)")
+    # 100 % on its one kind would otherwise rank it first among the policies.
+    assert [(r[0], r[1]) for r in rows] == [
+        ("ref", "Reference optimum"),
+        ("1", "strong"),
+        ("2", "weak"),
+    ]
+    assert rows[0][5:9] == [lb.MISSING] * 4 and rows[0][10] == "0.000"
+    assert "Reference optimum" not in md.split("## Aggregate", 1)[1].split("\n## ", 1)[0]
+    # The aggregate counts the flown tasks only.
+    assert [r[3] for r in table_rows(md, "Aggregate over environments")] == ["10/10", "10/10"]
+
+
+def test_reference_entries_alone_have_no_aggregate(tmp_path):
+    directory = tmp_path / "ref"
+    directory.mkdir()
+    write_record(reference_record(), directory / "reference.json")
+    md = lb.render(lb.load_records(directory), reps=REPS)
+    assert "No record has flown episodes to aggregate." in md
+    assert table_rows(md, "SpaceGC/EarthMars-v0 (time objective)")[0][0] == "ref"

@@ -14,7 +14,8 @@ split are left out (and counted in the text). The Markdown has:
   kinds the record has for that environment (a record missing kinds is ranked on those it has;
   the missing ones show as "—"), ties broken by the nominal optimality residual, smallest first
   (a negative residual, better than the reference optimum, ranks above zero; none ranks last),
-  then by policy name and file name. Each kind's cell is its x-convergence with the 95 % Wilson
+  then by policy name and file name. Reference-optimum entries (every kind's control mode
+  ``reference``, nothing flown) are listed first, marked ``ref``, and not ranked. Each kind's cell is its x-convergence with the 95 % Wilson
   score interval over its episodes.
 * an aggregate across environments, computed with rliable: the *task score* of a record on a
   task (environment, kind) is its x-convergence fraction on that task, and its aggregate is the
@@ -54,6 +55,7 @@ BOOTSTRAP_SEED = 20250101
 DEFAULT_BOOTSTRAP_REPS = 10000
 EXIT_ERROR = 2
 MISSING = "—"
+REFERENCE_RANK = "ref"
 # Known environments in the suite's order; any other id follows, sorted.
 ENV_ORDER = ("SpaceGC/GTOC11-v0", "SpaceGC/EarthMars-v0", "SpaceGC/Psyche-v0", "SpaceGC/67P-v0")
 
@@ -107,10 +109,17 @@ def _competition_ranks(keys: Sequence[Any]) -> list[int]:
     return ranks
 
 
+def is_reference(env: Mapping[str, Any]) -> bool:
+    """Whether an environment block is a reference-optimum entry (every kind's control mode
+    ``"reference"``: the stored optimal trajectory, nothing flown): shown, never ranked."""
+    return all(k["control_mode"] == "reference" for k in env["kinds"].values())
+
+
 def environment_rows(
     records: Sequence[tuple[str, Mapping[str, Any]]], env_id: str
 ) -> list[dict[str, Any]]:
-    """The ranked rows of one environment's table (see the module docstring for the order)."""
+    """The rows of one environment's table: reference-optimum entries first (rank
+    :data:`REFERENCE_RANK`), then the ranked records (see the module docstring for the order)."""
     rows = []
     for name, record in records:
         env = next((e for e in record["environments"] if e["env_id"] == env_id), None)
@@ -129,6 +138,7 @@ def environment_rows(
                 "mean_x_percent": float(np.mean(x)),
                 "kinds": len(x),
                 "residual_percent": residual,
+                "reference": is_reference(env),
             }
         )
 
@@ -136,9 +146,12 @@ def environment_rows(
         residual = math.inf if row["residual_percent"] is None else row["residual_percent"]
         return (-row["mean_x_percent"], residual)
 
-    rows.sort(key=lambda row: (*key(row), row["policy"], row["file"]))
-    for row, rank in zip(rows, _competition_ranks([key(row) for row in rows]), strict=True):
+    rows.sort(key=lambda row: (not row["reference"], *key(row), row["policy"], row["file"]))
+    ranked = [row for row in rows if not row["reference"]]
+    for row, rank in zip(ranked, _competition_ranks([key(row) for row in ranked]), strict=True):
         row["rank"] = rank
+    for row in rows:
+        row.setdefault("rank", REFERENCE_RANK)
     return rows
 
 
@@ -147,7 +160,8 @@ def _task_matrix(record: Mapping[str, Any]) -> tuple[list[tuple[str, str]], np.n
     indicators; the nominal case's one episode fills its column (a constant column)."""
     tasks, columns = [], []
     n = record["samples"]
-    for env in sorted(record["environments"], key=lambda e: _env_key(e["env_id"])):
+    flown = [e for e in record["environments"] if not is_reference(e)]
+    for env in sorted(flown, key=lambda e: _env_key(e["env_id"])):
         for kind in EVALUATION_KINDS:
             rows = sorted(
                 (r for r in env["episodes"] if r["kind"] == kind), key=lambda r: r["sample"]
@@ -159,7 +173,7 @@ def _task_matrix(record: Mapping[str, Any]) -> tuple[list[tuple[str, str]], np.n
                 values = np.full(n, values[0])
             tasks.append((env["env_id"], kind))
             columns.append(values)
-    return tasks, np.stack(columns, axis=1)
+    return tasks, (np.stack(columns, axis=1) if columns else np.zeros((n, 0)))
 
 
 def _iqm_of_task_scores(matrix: np.ndarray) -> np.ndarray:
@@ -192,6 +206,8 @@ def aggregate_rows(
     union = {task for tasks in tasks_of.values() for task in tasks}
     rows = []
     for name, record in records:
+        if not tasks_of[name]:  # reference-optimum entries only: nothing flown to aggregate
+            continue
         # rliable's StratifiedBootstrap draws from numpy's global generator (np.random.choice),
         # whatever random_state says: seed it per record, then put the caller's state back.
         state = np.random.get_state()  # noqa: NPY002 (rliable uses the legacy global generator)
@@ -282,22 +298,28 @@ def render(
         f"{MISSING}). Ties go to the smaller nominal optimality residual (a negative one, better "
         "than the reference optimum, ranks first; none ranks last). The optimality residual is "
         "the mean over the nominal episodes converged in full state: time objective "
-        "100 (t_f - t_ref) / t_ref, mass objective 100 (m_ref - m_f) / m_ref.",
+        "100 (t_f - t_ref) / t_ref, mass objective 100 (m_ref - m_f) / m_ref. Rows ranked "
+        f"{REFERENCE_RANK!r} are reference-optimum entries (control mode reference: the stored "
+        "optimal trajectory, nothing flown), shown for comparison and left out of the ranking "
+        "and of the aggregate.",
         "",
     ]
     aggregate, union = aggregate_rows(chosen, reps=reps, seed=seed)
-    lines += [
-        "## Aggregate over environments",
-        "",
-        "Task score: a record's x-convergence fraction on one (environment, kind); aggregate: the "
-        "interquartile mean (IQM) of its task scores, with rliable's 95 % stratified percentile "
-        f"bootstrap interval (episodes resampled within each task; {reps} resamples, seed "
-        f"{seed}). Mean: the plain mean of the task scores. A record with fewer than the {union} "
-        "tasks of all records is aggregated on those it has and ranked after those with more.",
-        "",
-        "| Rank | Policy | Record | Tasks | IQM x [%] | Mean x [%] |",
-        "|---:|---|---|---:|---|---:|",
-    ]
+    lines += ["## Aggregate over environments", ""]
+    if not aggregate:
+        lines.append("No record has flown episodes to aggregate.")
+    else:
+        lines += [
+            "Task score: a record's x-convergence fraction on one (environment, kind); aggregate: "
+            "the interquartile mean (IQM) of its task scores, with rliable's 95 % stratified "
+            f"percentile bootstrap interval (episodes resampled within each task; {reps} "
+            f"resamples, seed {seed}). Mean: the plain mean of the task scores. A record with "
+            f"fewer than the {union} tasks of all records is aggregated on those it has and "
+            "ranked after those with more.",
+            "",
+            "| Rank | Policy | Record | Tasks | IQM x [%] | Mean x [%] |",
+            "|---:|---|---|---:|---|---:|",
+        ]
     for row in aggregate:
         lines.append(
             f"| {row['rank']} | {_cell(row['policy'])} | {_cell(row['file'])} | "
