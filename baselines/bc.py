@@ -1,28 +1,51 @@
 """Behavioural cloning of a SIREN G&CNET from backward-generated optimal examples (BGOE).
 
-    python baselines/bc.py --scenario psyche --count 5000 --epochs 300 --out runs/bc_psyche
-    python baselines/bc.py --quick                         # small data, few epochs: the pipeline
+    python baselines/bc.py --scenario psyche --out runs/bc          # the committed recipe
+    python baselines/bc.py --scenario all --out runs/bc             # every case, one after another
+    python baselines/bc.py --quick                                  # small data, few epochs
 
-Writes under ``./runs`` by default (``--out``; ``runs/`` is git-ignored). ``--quick`` runs the
-whole pipeline (data, training, one integrated episode) in about half a minute on a 2-core CPU.
+Each case's training is configuration, committed in ``baselines/bc_recipes/<scenario>.json``
+(``--recipe FILE`` uses another): the BGOE bundles (costate perturbation size, time of flight as a
+factor of the nominal one, trajectory count), the network, the loss, the optimiser and the epochs.
+``--count``, ``--epochs``, ``--lr``, ``--seed`` and ``--data`` override single entries (the card
+records the recipe as it was run). Writes under ``./runs`` by default (``runs/`` is git-ignored):
+``gcnet.npz`` (for ``spacegc-envs evaluate --policy gcnet:PATH``) and ``card.json``, its model card
+(command, git commit, seeds, data sizes, samples seen, wall time, machine and the nominal result
+flown inside the dynamics); with ``--scenario all`` one subdirectory per case. ``--quick`` runs
+the whole pipeline (data, training, one integrated episode) in about half a minute on a 2-core CPU.
 
 The examples come from our own indirect solutions (``spacegc_envs.expert``): ``--data DIR`` reuses
-a dataset made by ``spacegc-envs generate``, otherwise one is generated (``--count`` trajectories
-per bundle). The network is the paper's BC G&CNET (3 x 32 sine hidden layers, tanh output, the
-environments' action meaning), trained with Adam (lr 5e-5, batch 4096, 80/20 split, learning rate
-x 0.9 after 10 epochs without validation improvement) on the loss
-``(throttle - throttle*)^2 + (1 - cos(u, u*))`` (the paper prints the cosine term with a typo:
-see docs/deviations.md).
-The trained network is saved for ``spacegc-envs evaluate --policy gcnet:PATH`` and flown once
-inside the dynamics (integrated mode) from the nominal start.
+a dataset made by ``spacegc-envs generate``, otherwise one is generated with the recipe's bundles.
+The network is the paper's BC G&CNET (3 x 32 sine hidden layers, tanh output, the environments'
+action meaning). Its inputs are standardised with the training data's per-component mean and
+standard deviation, and that affine map is folded into the first layer's weights and biases when
+the network is saved: the saved network *is* the plain :class:`~spacegc_envs.gcnet.GCNet`, so
+torch, heyoka and numpy evaluate the same function (tests/test_bc.py checks it to 1e-12).
+
+Loss, per sample (weights from the recipe): ``w_t (throttle - throttle*)^2 + w_c (1 - cos(d, u*))
++ w_n (|d| - 1)^2``. The first two terms are the paper's (it prints the cosine term with a typo:
+see docs/deviations.md). The third keeps the direction output d near unit norm: the environments'
+coast rule (spacegc_envs/control.py) fades the thrust out as |d| approaches eps = 0.05, and a
+network trained on the cosine alone leaves |d| free (measured: it fell to 0.128 on Psyche's path,
+where the rule took 2.9 % of the thrust and the landing missed c_v). Adam, 80/20 split, batch
+4096; the learning rate follows the recipe's schedule ("plateau": the paper's x 0.9 after 10
+epochs without validation improvement; "cosine": cosine annealing from ``lr`` to ``lr_final``).
+The weights of the best validation epoch are kept.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
+import os
+import platform
+import shlex
+import subprocess
+import sys
 import tempfile
 import time
-from dataclasses import replace
+from dataclasses import asdict
 from pathlib import Path
 
 import gymnasium as gym
@@ -30,29 +53,121 @@ import numpy as np
 import torch
 
 import spacegc_envs  # noqa: F401  (registration)
-from spacegc_envs.expert.bgoe import DEFAULT_BUNDLES, generate, torch_dataset
+from spacegc_envs.expert.bgoe import Bundle, generate, read_manifest, torch_dataset
 from spacegc_envs.expert.solutions import load_solution
 from spacegc_envs.gcnet import GCNet, save_gcnet
+from spacegc_envs.scenarios import ENV_IDS, get_scenario, resolve_scenario_name
 
-ENV_IDS = {
-    "gtoc11": "SpaceGC/GTOC11-v0",
-    "earth_mars": "SpaceGC/EarthMars-v0",
-    "psyche": "SpaceGC/Psyche-v0",
-    "67p": "SpaceGC/67P-v0",
+ROOT = Path(__file__).resolve().parents[1]
+RECIPES = Path(__file__).resolve().parent / "bc_recipes"
+# Seeds below this are the training scripts' (spacegc_envs.evaluation.protocol.TRAINING_SEED_LIMIT);
+# the benchmark's seeds lie above it.
+TRAINING_SEED_LIMIT = 2**30
+QUICK = {"count": 200, "epochs": 20}
+SCHEDULES = ("plateau", "cosine", "constant")
+# The paper's BC, nominal (for the cards' comparison).
+PAPER_BC_NOMINAL = {
+    "gtoc11": {"time_of_flight_yr": 4.4946, "velocity_error_m_s": 386.0, "residual_percent": 0.30},
+    "earth_mars": {"time_of_flight_d": 329.30, "final_mass_fraction": 0.6488, "converged": False},
+    "psyche": {
+        "time_of_flight_h": 0.787306,
+        "final_mass_fraction": 0.958558,
+        "residual_percent": 0.22,
+        "position_error_m": 1431.0,
+        "velocity_error_m_s": 22.7,
+    },
+    "67p": {
+        "time_of_flight_h": 15.4617,
+        "final_mass_fraction": 0.998006,
+        "position_error_m": 102.0,
+        "velocity_error_m_s": 0.119,
+        "converged": False,
+    },
 }
 
 
-def bc_loss(outputs: torch.Tensor, targets: torch.Tensor, fuel_optimal: bool) -> torch.Tensor:
-    """Throttle squared error plus 1 - cos between the thrust directions (per-sample mean)."""
+# ------------------------------------------------------------------------------------- recipes
+def recipe_path(scenario: str) -> Path:
+    return RECIPES / f"{resolve_scenario_name(scenario)}.json"
+
+
+def load_recipe(source: str | Path) -> dict:
+    """A validated recipe: a scenario name or id (its committed recipe) or a JSON file."""
+    path = Path(source)
+    if not (path.suffix == ".json" and path.is_file()):
+        path = recipe_path(str(source))
+    recipe = json.loads(path.read_text())
+    recipe["scenario"] = resolve_scenario_name(recipe["scenario"])
+    for section in ("data", "network", "loss", "training"):
+        if not isinstance(recipe.get(section), dict):
+            raise ValueError(f"{path}: the recipe has no [{section}] table")
+    data, training = recipe["data"], recipe["training"]
+    bundles = [
+        Bundle(float(b["perturbation"]), float(b["tf_factor"]), int(b["count"]))
+        for b in data["bundles"]
+    ]
+    if not bundles:
+        raise ValueError(f"{path}: data.bundles is empty")
+    data["bundles"] = [asdict(b) for b in bundles]
+    for where, key in ((data, "seed"), (training, "seed")):
+        if not (isinstance(where[key], int) and 0 <= where[key] < TRAINING_SEED_LIMIT):
+            raise ValueError(f"{path}: seed {where[key]!r} is not in [0, 2**30) (training seeds)")
+    if training.get("schedule", "plateau") not in SCHEDULES:
+        raise ValueError(f"{path}: training.schedule must be one of {SCHEDULES}")
+    network_of(recipe)  # validates the architecture
+    recipe["source"] = str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+    return recipe
+
+
+def network_of(recipe: dict) -> GCNet:
+    scenario = get_scenario(recipe["scenario"])
+    n_inputs, n_outputs = (7, 4) if scenario.objective == "mass" else (6, 3)
+    spec = recipe["network"]
+    return GCNet(
+        n_inputs,
+        n_outputs,
+        tuple(spec.get("hidden_sizes", (32, 32, 32))),
+        spec.get("hidden_activation", "sine"),
+        spec.get("output_activation", "tanh"),
+        float(spec.get("sine_frequency", 30.0)),
+    )
+
+
+# ----------------------------------------------------------------------------- loss, training
+def bc_loss(
+    outputs: torch.Tensor,
+    targets: torch.Tensor,
+    fuel_optimal: bool,
+    weights: dict | None = None,
+) -> torch.Tensor:
+    """Per-sample mean of w_t (throttle - throttle*)^2 + w_c (1 - cos(d, u*)) + w_n (|d| - 1)^2.
+
+    ``weights``: ``throttle``, ``cosine`` (default 1) and ``direction_norm`` (default 0: the
+    paper's loss).
+    """
+    weights = weights or {}
     if fuel_optimal:
         throttle = 0.5 * (outputs[:, 0] + 1.0)
-        throttle_error = (throttle - targets[:, 0]) ** 2
+        loss = weights.get("throttle", 1.0) * (throttle - targets[:, 0]) ** 2
         direction, target_direction = outputs[:, 1:], targets[:, 1:]
     else:
-        throttle_error = torch.zeros(outputs.shape[0], dtype=outputs.dtype)
+        loss = torch.zeros(outputs.shape[0], dtype=outputs.dtype)
         direction, target_direction = outputs, targets
     cosine = torch.nn.functional.cosine_similarity(direction, target_direction, dim=1)
-    return (throttle_error + 1.0 - cosine).mean()
+    loss = loss + weights.get("cosine", 1.0) * (1.0 - cosine)
+    w_norm = weights.get("direction_norm", 0.0)
+    if w_norm:
+        loss = loss + w_norm * (direction.norm(dim=1) - 1.0) ** 2
+    return loss.mean()
+
+
+def loss_weights(recipe: dict) -> dict:
+    spec = recipe["loss"]
+    return {
+        "throttle": float(spec.get("throttle_weight", 1.0)),
+        "cosine": float(spec.get("cosine_weight", 1.0)),
+        "direction_norm": float(spec.get("direction_norm_weight", 0.0)),
+    }
 
 
 def epoch_batches(train_indices: torch.Tensor, batch_size: int):
@@ -69,50 +184,302 @@ def epoch_batches(train_indices: torch.Tensor, batch_size: int):
     return train_indices[order].split(batch_size)
 
 
-def train(dataset, network: GCNet, epochs: int, lr: float, batch_size: int, seed: int):
+def input_statistics(states: torch.Tensor, enabled: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Per-component mean and standard deviation of the inputs (0 and 1 when disabled)."""
+    n = states.shape[1]
+    if not enabled:
+        return np.zeros(n), np.ones(n)
+    x = states.double()
+    mean = x.mean(dim=0).numpy()
+    std = x.std(dim=0).numpy()
+    return mean, np.where(std > 0, std, 1.0)
+
+
+def fold_input_normalisation(
+    network: GCNet, flat: np.ndarray, mean: np.ndarray, std: np.ndarray
+) -> np.ndarray:
+    """The flat parameters of ``x -> net((x - mean) / std)`` as a plain network of the same
+    architecture: W_0' = W_0 / std (per input column), b_0' = b_0 - W_0 (mean / std)."""
+    flat = network.validate_parameters(flat).copy()
+    n_in, n_out = network.layer_shapes[0]
+    weights = flat[: n_in * n_out].reshape(n_out, n_in)
+    bias = flat[n_in * n_out : n_in * n_out + n_out]
+    new_bias = bias - weights @ (mean / std)
+    flat[: n_in * n_out] = (weights / std[None, :]).ravel()
+    flat[n_in * n_out : n_in * n_out + n_out] = new_bias
+    return flat
+
+
+def train(dataset, network: GCNet, recipe: dict, log=print) -> dict:
+    """Train on ``dataset`` by ``recipe``; returns the folded flat parameters and a summary."""
+    spec = recipe["training"]
+    seed, epochs = int(spec["seed"]), int(spec["epochs"])
+    lr, batch_size = float(spec["lr"]), int(spec.get("batch_size", 4096))
+    schedule = spec.get("schedule", "plateau")
     torch.manual_seed(seed)
     module = network.torch_module(network.initial_parameters(seed)).float()
-    n_valid = max(1, len(dataset) // 5)
-    # The 80/20 split of torch.utils.data.random_split with this generator.
+    n_valid = max(1, round(len(dataset) * float(spec.get("validation_fraction", 0.2))))
+    # The split of torch.utils.data.random_split with this generator.
     indices = torch.randperm(len(dataset), generator=torch.Generator().manual_seed(seed))
-    train_indices, valid_indices = (
-        indices[: len(dataset) - n_valid],
-        indices[len(dataset) - n_valid :],
+    train_indices, valid_indices = indices[: len(dataset) - n_valid], indices[-n_valid:]
+    mean, std = input_statistics(
+        dataset.states[train_indices], recipe["network"].get("input_normalisation", True)
     )
-    states, targets = dataset.states, dataset.targets
+    states = ((dataset.states.double() - torch.from_numpy(mean)) / torch.from_numpy(std)).float()
+    targets = dataset.targets
     valid_x, valid_y = states[valid_indices], targets[valid_indices]
-    optimizer = torch.optim.Adam(module.parameters(), lr=lr)
-    scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=0.9, patience=10)
+    optimizer = torch.optim.Adam(
+        module.parameters(), lr=lr, weight_decay=float(spec.get("weight_decay", 0.0))
+    )
+    if schedule == "plateau":
+        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            optimizer,
+            factor=float(spec.get("plateau_factor", 0.9)),
+            patience=int(spec.get("plateau_patience", 10)),
+        )
+    elif schedule == "cosine":
+        scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
+            optimizer, T_max=epochs, eta_min=float(spec.get("lr_final", 0.0))
+        )
+    else:
+        scheduler = None
     fuel = network.n_outputs == 4
-    best, best_state = float("inf"), None
+    weights = loss_weights(recipe)
+    best, best_epoch, best_state = float("inf"), -1, None
+    history = []
+    start = time.perf_counter()
     for epoch in range(epochs):
+        module.train()
         for batch in epoch_batches(train_indices, batch_size):
             optimizer.zero_grad()
-            loss = bc_loss(module(states[batch]), targets[batch], fuel)
+            loss = bc_loss(module(states[batch]), targets[batch], fuel, weights)
             loss.backward()
             optimizer.step()
         with torch.no_grad():
-            valid = float(bc_loss(module(valid_x), valid_y, fuel))
-        scheduler.step(valid)
+            valid = float(bc_loss(module(valid_x), valid_y, fuel, weights))
+        if schedule == "plateau":
+            scheduler.step(valid)
+        elif scheduler is not None:
+            scheduler.step()
         if valid < best:
-            best, best_state = valid, [p.detach().clone() for p in module.parameters()]
+            best, best_epoch = valid, epoch
+            best_state = [p.detach().clone() for p in module.parameters()]
+        history.append(valid)
         if epoch % max(1, epochs // 10) == 0 or epoch == epochs - 1:
-            print(
-                f"epoch {epoch:5d}  validation loss {valid:.3e}  lr {optimizer.param_groups[0]['lr']:.2e}"
+            log(
+                f"epoch {epoch:5d}  validation loss {valid:.3e}  "
+                f"lr {optimizer.param_groups[0]['lr']:.2e}  ({time.perf_counter() - start:.0f} s)"
             )
-    flat = np.concatenate([p.double().numpy().ravel() for p in best_state])
-    return flat, best
+    raw = np.concatenate([p.double().numpy().ravel() for p in best_state])
+    return {
+        "parameters": fold_input_normalisation(network, raw, mean, std),
+        "best_validation_loss": best,
+        "best_epoch": best_epoch,
+        "epochs": epochs,
+        "training_samples": len(train_indices),
+        "validation_samples": int(n_valid),
+        "samples_seen": len(train_indices) * epochs,
+        "input_mean": mean.tolist(),
+        "input_std": std.tolist(),
+        "final_lr": float(optimizer.param_groups[0]["lr"]),
+        "training_wall_s": time.perf_counter() - start,
+    }
+
+
+# ------------------------------------------------------------------------------- evaluation
+def fly_nominal(scenario: str, network: GCNet, parameters: np.ndarray) -> dict:
+    """The nominal episode with the network inside the dynamics (integrated mode), scored as the
+    benchmark's nominal kind: errors, convergence and the optimality residual against the
+    scenario's reference optimum (``reference_*``, at the target) and against the reference
+    extremal where it crosses the event (spacegc_envs.evaluation.reference)."""
+    from spacegc_envs.envs.spacecraft_env import SPHERE_EVENT_SLACK
+
+    env_id = ENV_IDS[scenario]
+    env = gym.make(
+        env_id, control_mode="integrated", network=network, network_parameters=parameters
+    )
+    env.reset(seed=0)
+    start = time.perf_counter()
+    while True:
+        *_, terminated, truncated, info = env.step(env.unwrapped.network_action())
+        if terminated or truncated:
+            break
+    s = env.unwrapped.scenario
+    e_r, e_v = float(info["position_error_m"]), float(info["velocity_error_m_s"])
+    tof, m_f = float(info["time_of_flight_s"]), float(info["final_mass_fraction"])
+    converged_r = e_r <= s.convergence_position_m * (1.0 + SPHERE_EVENT_SLACK)
+    result = {
+        "control_mode": "integrated",
+        "outcome": info["outcome"],
+        "time_of_flight_s": tof,
+        "position_error_m": e_r,
+        "velocity_error_m_s": e_v,
+        "final_mass_fraction": m_f,
+        "converged_position": bool(converged_r),
+        "converged": bool(converged_r and e_v <= s.convergence_velocity_m_s),
+        "convergence_position_m": s.convergence_position_m,
+        "convergence_velocity_m_s": s.convergence_velocity_m_s,
+        "flight_wall_s": time.perf_counter() - start,
+    }
+    result.update(residuals(scenario, tof, m_f))
+    env.close()
+    return result
+
+
+def residuals(scenario: str, tof: float, m_f: float) -> dict:
+    from spacegc_envs.evaluation.reference import reference_episode
+
+    s = get_scenario(scenario)
+    at_event = reference_episode(ENV_IDS[scenario], at_event=True)
+    if s.objective == "time":
+        ref, ref_event, value = s.reference_time_of_flight_s, at_event["time_of_flight_s"], tof
+
+        def residual(r):
+            return 100.0 * (value - r) / r
+    else:
+        ref, ref_event, value = (
+            s.reference_final_mass_fraction,
+            at_event["final_mass_fraction"],
+            m_f,
+        )
+
+        def residual(r):
+            return 100.0 * (r - value) / r
+
+    key = "time_of_flight_s" if s.objective == "time" else "final_mass_fraction"
+    return {
+        "residual_percent": residual(ref),
+        "residual_reference": {key: ref, "source": "Scenario.reference_* (at the target)"},
+        "residual_at_event_percent": residual(ref_event),
+        "reference_at_event": {
+            k: at_event[k]
+            for k in (
+                "time_of_flight_s",
+                "final_mass_fraction",
+                "position_error_m",
+                "velocity_error_m_s",
+            )
+        },
+    }
+
+
+# ------------------------------------------------------------------------------------- cards
+def git_commit() -> dict:
+    def run(*args):
+        return subprocess.run(
+            ["git", *args], cwd=ROOT, capture_output=True, text=True, check=False
+        ).stdout.strip()
+
+    mine = ["baselines/bc.py", "baselines/bc_recipes"]
+    return {
+        "commit": run("rev-parse", "HEAD") or None,
+        # Whether the training code differed from that commit when it ran.
+        "training_code_modified": bool(run("status", "--porcelain", "--", *mine)),
+    }
+
+
+def machine() -> dict:
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "torch_threads": torch.get_num_threads(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+    }
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def data_summary(directory: Path) -> dict:
+    manifest = read_manifest(directory)
+    trajectories = sum(c["rows"] for c in manifest["chunks"])
+    return {
+        "trajectories": trajectories,
+        "samples_per_trajectory": manifest["samples"],
+        "state_control_pairs": trajectories * manifest["samples"],
+        "seed": manifest["seed"],
+        "bundles": manifest["bundles"],
+    }
+
+
+# -------------------------------------------------------------------------------------- main
+def run_case(recipe: dict, out: Path, data: Path | None, command: str, log=print) -> dict:
+    scenario = recipe["scenario"]
+    start = time.perf_counter()
+    provenance = git_commit()
+    if data is None:
+        data = Path(tempfile.mkdtemp(prefix=f"bgoe_{scenario}_"))
+        bundles = tuple(Bundle(**b) for b in recipe["data"]["bundles"])
+        generate(
+            load_solution(scenario),
+            data,
+            bundles=bundles,
+            seed=recipe["data"]["seed"],
+            progress=False,
+        )
+    data_wall = time.perf_counter() - start
+    dataset = torch_dataset(data)
+    log(f"{scenario}: {len(dataset)} state-control samples from {data} ({data_wall:.1f} s)")
+    network = network_of(recipe)
+    trained = train(dataset, network, recipe, log=log)
+    flat = trained.pop("parameters")
+    out.mkdir(parents=True, exist_ok=True)
+    npz = out / "gcnet.npz"
+    save_gcnet(npz, network, flat, {"trained_with": "BC", "scenario": scenario})
+    nominal = fly_nominal(scenario, network, flat)
+    total = time.perf_counter() - start
+    card = {
+        "format": "spacegc-envs policy card",
+        "format_version": 1,
+        "method": "bc",
+        "scenario": scenario,
+        "env_id": ENV_IDS[scenario],
+        "network_file": npz.name,
+        "sha256": sha256(npz),
+        "architecture": asdict(network),
+        "n_parameters": network.n_parameters,
+        "command": command,
+        "git": provenance,
+        "recipe": recipe,
+        "seeds": {"data": recipe["data"]["seed"], "training": recipe["training"]["seed"]},
+        "data": data_summary(data),
+        "training": trained,
+        "wall_time_s": {"data": data_wall, "training": trained["training_wall_s"], "total": total},
+        "machine": machine(),
+        "nominal": nominal,
+        "paper_bc_nominal": PAPER_BC_NOMINAL[scenario],
+        "input_normalisation": "standardised by the training inputs' mean and std, folded into "
+        "the first layer (the saved network is a plain GCNet on the raw observation)",
+    }
+    (out / "card.json").write_text(json.dumps(card, indent=1) + "\n")
+    log(
+        f"best validation loss {trained['best_validation_loss']:.3e}; integrated episode: "
+        f"{nominal['outcome']}, t = {nominal['time_of_flight_s'] / 3600:.4f} h, "
+        f"e_r = {nominal['position_error_m']:.4g} m, e_v = {nominal['velocity_error_m_s']:.4g} m/s, "
+        f"m_f/m0 = {nominal['final_mass_fraction']:.6f}, converged {nominal['converged']}, "
+        f"residual {nominal['residual_percent']:.3f} % (at the event "
+        f"{nominal['residual_at_event_percent']:.3f} %); saved {npz} ({total:.0f} s)"
+    )
+    return card
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", default="psyche", choices=sorted(ENV_IDS))
+    parser.add_argument(
+        "--scenario",
+        default="psyche",
+        help="scenario name or env id (gtoc11, earth_mars, psyche, 67p), or 'all'",
+    )
+    parser.add_argument("--recipe", type=Path, default=None, help="a recipe JSON file")
     parser.add_argument("--data", type=Path, default=None, help="an existing BGOE dataset")
-    parser.add_argument("--count", type=int, default=5000, help="trajectories per bundle")
-    parser.add_argument("--epochs", type=int, default=300)
-    parser.add_argument("--lr", type=float, default=5e-5)
-    parser.add_argument("--batch-size", type=int, default=4096)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--count", type=int, default=None, help="trajectories per bundle")
+    parser.add_argument("--epochs", type=int, default=None)
+    parser.add_argument("--lr", type=float, default=None)
+    parser.add_argument("--seed", type=int, default=None, help="data and training seed")
     parser.add_argument(
         "--out",
         type=Path,
@@ -120,46 +487,46 @@ def main(argv: list[str] | None = None) -> None:
         help="output directory (default runs/bc; runs/ is git-ignored)",
     )
     parser.add_argument(
-        "--quick", action="store_true", help="200 trajectories per bundle, 20 epochs"
+        "--threads",
+        type=int,
+        default=1,
+        help="torch CPU threads (default 1: on a shared 2-core machine two threads ran 75x slower)",
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"{QUICK['count']} trajectories per bundle, {QUICK['epochs']} epochs",
     )
     args = parser.parse_args(argv)
+    torch.set_num_threads(max(1, args.threads))
+    argv = sys.argv[1:] if argv is None else argv
+    command = shlex.join(["python", "baselines/bc.py", *map(str, argv)])
+    if args.scenario == "all":
+        if args.recipe is not None or args.data is not None:
+            parser.error("--recipe and --data name one case: use them with one --scenario")
+        cases = [(load_recipe(name), args.out / name) for name in ENV_IDS]
+    else:
+        try:
+            recipe = load_recipe(args.recipe or args.scenario)
+        except (ValueError, FileNotFoundError) as error:
+            parser.error(str(error))
+        cases = [(recipe, args.out)]
     if args.quick:
-        args.count, args.epochs, args.lr = 200, 20, 1e-3
-
-    start = time.perf_counter()
-    data = args.data
-    if data is None:
-        data = Path(tempfile.mkdtemp(prefix="bgoe_"))
-        bundles = tuple(replace(b, count=args.count) for b in DEFAULT_BUNDLES[args.scenario])
-        generate(
-            load_solution(args.scenario), data, bundles=bundles, seed=args.seed, progress=False
-        )
-    dataset = torch_dataset(data)
-    print(f"{len(dataset)} state-control samples from {data} ({time.perf_counter() - start:.1f} s)")
-
-    env = gym.make(ENV_IDS[args.scenario])
-    network = GCNet.for_bc(env.observation_space.shape[0], env.action_space.shape[0])
-    flat, best = train(dataset, network, args.epochs, args.lr, args.batch_size, args.seed)
-    args.out.mkdir(parents=True, exist_ok=True)
-    save_gcnet(
-        args.out / "gcnet.npz", network, flat, {"trained_with": "BC", "scenario": args.scenario}
-    )
-
-    flown = gym.make(
-        ENV_IDS[args.scenario], control_mode="integrated", network=network, network_parameters=flat
-    )
-    flown.reset(seed=0)
-    while True:
-        *_, terminated, truncated, info = flown.step(flown.unwrapped.network_action())
-        if terminated or truncated:
-            break
-    reference = env.unwrapped.scenario.reference_final_mass_fraction
-    print(
-        f"best validation loss {best:.3e}; integrated episode: {info['outcome']}, "
-        f"t = {info['time_of_flight_s'] / 3600:.4f} h, e_r = {info['position_error_m']:.4g} m, "
-        f"e_v = {info['velocity_error_m_s']:.4g} m/s, m_f/m0 = {info['final_mass_fraction']:.6f} "
-        f"(optimum {reference}); saved {args.out / 'gcnet.npz'}"
-    )
+        args.count = args.count or QUICK["count"]
+        args.epochs = args.epochs or QUICK["epochs"]
+    for recipe, out in cases:
+        if args.count is not None:
+            for bundle in recipe["data"]["bundles"]:
+                bundle["count"] = args.count
+        if args.epochs is not None:
+            recipe["training"]["epochs"] = args.epochs
+        if args.lr is not None:
+            recipe["training"]["lr"] = args.lr
+        if args.seed is not None:
+            if not 0 <= args.seed < TRAINING_SEED_LIMIT:
+                parser.error("--seed must lie in [0, 2**30) (the training seeds)")
+            recipe["data"]["seed"] = recipe["training"]["seed"] = args.seed
+        run_case(recipe, out, args.data, command)
 
 
 if __name__ == "__main__":
