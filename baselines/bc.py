@@ -467,6 +467,21 @@ def run_case(recipe: dict, out: Path, data: Path | None, command: str, log=print
     return card
 
 
+def ship(run_dir: Path, method: str = "bc", target: Path | None = None) -> Path:
+    """Copy a trained run (``gcnet.npz`` + ``card.json``) into spacegc_envs/policies/ as
+    ``<method>_<scenario>.npz`` and ``.json``; checks the card's sha256 first."""
+    card = json.loads((run_dir / "card.json").read_text())
+    npz = run_dir / card["network_file"]
+    if sha256(npz) != card["sha256"]:
+        raise ValueError(f"{npz}: sha256 does not match {run_dir / 'card.json'}")
+    stem = f"{method}_{card['scenario']}"
+    target = ROOT / "spacegc_envs" / "policies" if target is None else Path(target)
+    (target / f"{stem}.npz").write_bytes(npz.read_bytes())
+    card["network_file"] = f"{stem}.npz"
+    (target / f"{stem}.json").write_text(json.dumps(card, indent=1) + "\n")
+    return target / f"{stem}.npz"
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -497,7 +512,17 @@ def main(argv: list[str] | None = None) -> None:
         action="store_true",
         help=f"{QUICK['count']} trajectories per bundle, {QUICK['epochs']} epochs",
     )
+    parser.add_argument(
+        "--ship",
+        type=Path,
+        default=None,
+        metavar="RUN_DIR",
+        help="copy a trained run (gcnet.npz, card.json) into spacegc_envs/policies/ and exit",
+    )
     args = parser.parse_args(argv)
+    if args.ship is not None:
+        print(f"shipped {ship(args.ship)}")
+        return
     torch.set_num_threads(max(1, args.threads))
     argv = sys.argv[1:] if argv is None else argv
     command = shlex.join(["python", "baselines/bc.py", *map(str, argv)])

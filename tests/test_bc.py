@@ -1,0 +1,120 @@
+"""baselines/bc.py: the committed recipes, the folded input normalisation, the loss, a quick run."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import heyoka as hy
+import numpy as np
+import pytest
+
+from spacegc_envs.gcnet import GCNet, load_gcnet
+from spacegc_envs.scenarios import ENV_IDS
+
+torch = pytest.importorskip("torch")
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "baselines" / "bc.py"
+
+
+@pytest.fixture(scope="module")
+def bc():
+    spec = importlib.util.spec_from_file_location("_bc_under_test", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("scenario", sorted(ENV_IDS))
+def test_every_case_has_a_recipe_that_loads(bc, scenario):
+    recipe = bc.load_recipe(scenario)
+    assert recipe["scenario"] == scenario
+    assert recipe["source"] == f"baselines/bc_recipes/{scenario}.json"
+    assert recipe["data"]["bundles"] and all(b["count"] >= 1 for b in recipe["data"]["bundles"])
+    net = bc.network_of(recipe)
+    assert (net.n_inputs, net.n_outputs) == ((6, 3) if scenario == "gtoc11" else (7, 4))
+    assert net.hidden_sizes == (32, 32, 32) and net.hidden_activation == "sine"
+    # Seeds are training seeds (below the protocol's splits).
+    from spacegc_envs.evaluation.protocol import TRAINING_SEED_LIMIT
+
+    assert bc.TRAINING_SEED_LIMIT == TRAINING_SEED_LIMIT
+    assert recipe["data"]["seed"] < TRAINING_SEED_LIMIT > recipe["training"]["seed"]
+    # An env id names the same recipe.
+    assert bc.load_recipe(ENV_IDS[scenario])["data"] == recipe["data"]
+
+
+def test_a_bad_recipe_is_refused(bc, tmp_path):
+    recipe = json.loads((ROOT / "baselines" / "bc_recipes" / "psyche.json").read_text())
+    recipe["training"]["seed"] = 2**30
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(recipe))
+    with pytest.raises(ValueError, match="2\\*\\*30"):
+        bc.load_recipe(path)
+    with pytest.raises(ValueError, match="scenario"):
+        bc.load_recipe("jupiter")
+
+
+def test_folded_normalisation_is_the_same_function_in_torch_heyoka_and_numpy(bc):
+    net = GCNet.for_bc(7, 4)
+    rng = np.random.default_rng(1)
+    raw_parameters = net.initial_parameters(seed=2)
+    mean = rng.normal(size=7)
+    std = rng.uniform(0.01, 2.0, size=7)
+    inputs = mean + std * rng.normal(size=(32, 7))
+    with torch.no_grad():
+        expected = net.torch_module(raw_parameters)(torch.as_tensor((inputs - mean) / std))
+    folded = bc.fold_input_normalisation(net, raw_parameters, mean, std)
+    ours = net.numpy_forward(inputs, folded)
+    variables = hy.make_vars(*[f"x{i}" for i in range(7)])
+    compiled = hy.cfunc(net.heyoka_outputs(variables), list(variables), compact_mode=True)
+    via_heyoka = np.array([compiled(row, pars=folded) for row in inputs])
+    with torch.no_grad():
+        via_torch = net.torch_module(folded)(torch.as_tensor(inputs)).numpy()
+    assert np.abs(ours).max() > 0.05
+    np.testing.assert_allclose(ours, expected.numpy(), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(via_heyoka, ours, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(via_torch, ours, rtol=0, atol=1e-12)
+
+
+def test_loss_terms(bc):
+    unit = torch.tensor([[0.0, 0.6, 0.8, 0.0]], dtype=torch.float64)  # throttle 0.5, |d| = 1
+    target = torch.tensor([[0.5, 0.6, 0.8, 0.0]], dtype=torch.float64)
+    weights = {"direction_norm": 1.0}
+    assert float(bc.bc_loss(unit, target, True, weights)) == pytest.approx(0.0, abs=1e-15)
+    short = unit * torch.tensor([1.0, 0.5, 0.5, 0.5], dtype=torch.float64)  # same cos, |d| = 0.5
+    assert float(bc.bc_loss(short, target, True)) == pytest.approx(0.0, abs=1e-15)  # the paper's
+    assert float(bc.bc_loss(short, target, True, weights)) == pytest.approx(0.25)
+    # Time-optimal: no throttle; opposite direction costs 2.
+    assert float(bc.bc_loss(-unit[:, 1:], target[:, 1:], False)) == pytest.approx(2.0)
+
+
+def test_quick_run_writes_a_network_and_its_card(bc, tmp_path, capsys):
+    bc.main(["--quick", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert "integrated episode:" in out
+    network, _, metadata = load_gcnet(tmp_path / "gcnet.npz")
+    assert metadata["scenario"] == "psyche" and network.n_inputs == 7
+    card = json.loads((tmp_path / "card.json").read_text())
+    assert card["sha256"] == bc.sha256(tmp_path / "gcnet.npz")
+    assert card["command"].startswith("python baselines/bc.py --quick")
+    assert card["recipe"]["training"]["epochs"] == bc.QUICK["epochs"]
+    assert card["training"]["samples_seen"] == card["training"]["training_samples"] * 20
+    assert card["data"]["trajectories"] == 7 * bc.QUICK["count"]
+    nominal = card["nominal"]
+    assert nominal["control_mode"] == "integrated" and nominal["outcome"]
+    for key in ("time_of_flight_s", "position_error_m", "velocity_error_m_s", "residual_percent"):
+        assert np.isfinite(nominal[key])
+    assert card["git"]["commit"] is None or len(card["git"]["commit"]) == 40
+    # Shipping copies both files under the method's name and keeps the checksum valid.
+    shipped = bc.ship(tmp_path, target=tmp_path)
+    assert shipped.name == "bc_psyche.npz"
+    shipped_card = json.loads((tmp_path / "bc_psyche.json").read_text())
+    assert shipped_card["network_file"] == "bc_psyche.npz"
+    assert shipped_card["sha256"] == bc.sha256(shipped)
+
+
+def test_training_seeds_stay_below_the_protocol_splits(bc, tmp_path):
+    with pytest.raises(SystemExit):
+        bc.main(["--seed", str(2**30), "--quick", "--out", str(tmp_path)])
