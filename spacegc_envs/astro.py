@@ -74,6 +74,7 @@ __all__ = [
     "inertial_to_rotating",
     "jacobi_integral",
     "lambert_delta_v",
+    "lambert_delta_v_both_senses",
     "orbital_energy",
     "propagate_kepler",
     "propagate_kepler_many",
@@ -813,17 +814,20 @@ def lambert_delta_v(
     ``z``, to ``+-(r1 x v1)``.
     """
     r1v, r2v, tof, mu, pn = _lambert_args(r1, r2, tof, mu, plane_normal)
-    v1v = _vec3(v1, "v1")
-    v2v = _vec3(v2, "v2")
-
-    def cost(hint: tuple, given: bool) -> tuple[float, float]:
-        (a, b) = _lambert(r1v, r2v, tof, mu, hint, 0, given)[0]
-        d1 = math.sqrt((a[0] - v1v[0]) ** 2 + (a[1] - v1v[1]) ** 2 + (a[2] - v1v[2]) ** 2)
-        d2 = math.sqrt((b[0] - v2v[0]) ** 2 + (b[1] - v2v[1]) ** 2 + (b[2] - v2v[2]) ** 2)
-        return d1, d2
-
     if pn is not None:
-        return cost(pn, True)
+        return _lambert_cost(r1v, _vec3(v1, "v1"), r2v, _vec3(v2, "v2"), tof, mu, pn, True)
+    a, b = lambert_delta_v_both_senses(r1, v1, r2, v2, tof, mu)
+    return a if a[0] + a[1] <= b[0] + b[1] else b
+
+
+def lambert_delta_v_both_senses(
+    r1: ArrayLike3, v1: ArrayLike3, r2: ArrayLike3, v2: ArrayLike3, tof: float, mu: float
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``(dv1, dv2)`` of both senses of motion of the zero-revolution Lambert rendezvous (the
+    candidates :func:`lambert_delta_v` chooses from without a ``plane_normal``), so that a
+    caller can rank them by its own cost."""
+    r1v, r2v, tof, mu, _ = _lambert_args(r1, r2, tof, mu, None)
+    v1v, v2v = _vec3(v1, "v1"), _vec3(v2, "v2")
     h = _cross(r1v, r2v)
     hn = math.sqrt(h[0] ** 2 + h[1] ** 2 + h[2] ** 2)
     n1 = math.sqrt(r1v[0] ** 2 + r1v[1] ** 2 + r1v[2] ** 2)
@@ -842,9 +846,18 @@ def lambert_delta_v(
                 "r1, r2 collinear along z and v1 radial: pass plane_normal"
             )
         hint = _unit(*hv)
-    a = cost(hint, False)
-    b = cost((-hint[0], -hint[1], -hint[2]), False)
-    return a if a[0] + a[1] <= b[0] + b[1] else b
+    opposite = (-hint[0], -hint[1], -hint[2])
+    return (
+        _lambert_cost(r1v, v1v, r2v, v2v, tof, mu, hint, False),
+        _lambert_cost(r1v, v1v, r2v, v2v, tof, mu, opposite, False),
+    )
+
+
+def _lambert_cost(r1v, v1v, r2v, v2v, tof, mu, hint, given) -> tuple[float, float]:
+    (a, b) = _lambert(r1v, r2v, tof, mu, hint, 0, given)[0]
+    d1 = math.sqrt((a[0] - v1v[0]) ** 2 + (a[1] - v1v[1]) ** 2 + (a[2] - v1v[2]) ** 2)
+    d2 = math.sqrt((b[0] - v2v[0]) ** 2 + (b[1] - v2v[1]) ** 2 + (b[2] - v2v[2]) ** 2)
+    return d1, d2
 
 
 # --------------------------------------------------------------------------------------

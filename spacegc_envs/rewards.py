@@ -16,8 +16,13 @@ For the mass objective, dv_1 and dv_2 are the impulses of the Lambert arc from t
 the target (in the inertial frame: rotating frames are converted first), of duration
 dt_L = alpha c_v m_1 / T_max (the paper's printed formula has the wrong units, see
 ``docs/deviations.md``), and dv_k_max = T_max dt_L / m_k, with m_2 = m_1 exp(-dv_1 / c). ``r_x`` is
-the best over a small grid of alpha (``Scenario.lambert_alpha_grid``; the paper's alpha_L = 0.1 is
-its middle value).
+the best (the cheapest arc) over a small grid of alpha (``Scenario.lambert_alpha_grid``; the
+paper's alpha_L = 0.1 is its middle value) and over both senses of motion of each arc (angular
+momentum along +-(r_1 x r_2): the short and the long way round). The paper leaves the sense open;
+taking the spacecraft's own sense of motion instead, as this suite did before, made the penalty
+jump by an order of magnitude with the approach geometry (Psyche flown at full thrust into the
+1 km event 15.7 km from the target: 23,852 m/s one way, 1,630 m/s the other, at the same arc
+duration).
 """
 
 from __future__ import annotations
@@ -68,30 +73,28 @@ def fuel_optimal_terminal_reward(
     velocity: np.ndarray,
     mass_kg: float,
 ) -> LambertTerminalReward:
-    """The best Lambert-arc r_x over the alpha grid; state and time non-dimensional.
+    """The best Lambert-arc r_x over the alpha grid and both senses of motion; state and time
+    non-dimensional.
 
     ``target`` has ``state_at(t) -> (r, v)`` in the scenario frame (non-dimensional).
     """
     units = scenario.units
     omega = scenario.rotation_rate_rad_s * units.time_s
     r1, v1 = astro.rotating_to_inertial(position, velocity, t, omega)
-    # The arc keeps the spacecraft's sense of motion: its angular momentum r1 x v1.
-    (x, y, z), (vx, vy, vz) = r1.tolist(), v1.tolist()
-    plane_normal = (y * vz - z * vy, z * vx - x * vz, x * vy - y * vx)
+    thrust = scenario.thrust_newton
     best: LambertTerminalReward | None = None
     for alpha in scenario.lambert_alpha_grid:
-        duration_s = alpha * scenario.convergence_velocity_m_s * mass_kg / scenario.thrust_newton
+        duration_s = alpha * scenario.convergence_velocity_m_s * mass_kg / thrust
         duration = duration_s / units.time_s
         target_r, target_v = target.state_at(t + duration)
         r2, v2 = astro.rotating_to_inertial(target_r, target_v, t + duration, omega)
-        dv1, dv2 = astro.lambert_delta_v(r1, v1, r2, v2, duration, 1.0, plane_normal=plane_normal)
-        dv1_m_s, dv2_m_s = dv1 * units.velocity_m_s, dv2 * units.velocity_m_s
-        mass_2_kg = mass_kg * math.exp(-dv1_m_s / scenario.exhaust_velocity_m_s)
-        thrust = scenario.thrust_newton
-        reward = -lambert_penalty(dv1_m_s, mass_kg, thrust, duration_s) - lambert_penalty(
-            dv2_m_s, mass_2_kg, thrust, duration_s
-        )
-        if best is None or reward > best.reward_m_s:
-            best = LambertTerminalReward(reward, dv1_m_s, dv2_m_s, duration_s)
+        for dv1, dv2 in astro.lambert_delta_v_both_senses(r1, v1, r2, v2, duration, 1.0):
+            dv1_m_s, dv2_m_s = dv1 * units.velocity_m_s, dv2 * units.velocity_m_s
+            mass_2_kg = mass_kg * math.exp(-dv1_m_s / scenario.exhaust_velocity_m_s)
+            reward = -lambert_penalty(dv1_m_s, mass_kg, thrust, duration_s) - lambert_penalty(
+                dv2_m_s, mass_2_kg, thrust, duration_s
+            )
+            if best is None or reward > best.reward_m_s:
+                best = LambertTerminalReward(reward, dv1_m_s, dv2_m_s, duration_s)
     assert best is not None  # the grid is validated non-empty
     return best

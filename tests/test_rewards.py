@@ -34,19 +34,23 @@ def reference_penalty(dv, mass, thrust, duration):
     return (1 + math.log(max(dv / dv_max, 1))) * dv
 
 
-def reference_lambert_reward(scenario, r1, v1, r2, v2, duration_s, mass):
-    """The r_x of one arc duration, with lamberthub's Izzo solver (prograde, short way)."""
+def reference_lambert_rewards(scenario, r1, v1, r2, v2, duration_s, mass):
+    """The r_x of one arc duration in each sense of motion (``prograde`` True and False), with
+    lamberthub's Izzo solver: ``[(reward, dv1, dv2), (reward, dv1, dv2)]``."""
     u = scenario.units
-    v1_arc, v2_arc = lamberthub.izzo2015(
-        1.0, r1, r2, duration_s / u.time_s, prograde=True, atol=1e-12, rtol=1e-12
-    )
-    dv1 = np.linalg.norm(v1_arc - v1) * u.velocity_m_s
-    dv2 = np.linalg.norm(v2 - v2_arc) * u.velocity_m_s
-    mass_2 = mass * math.exp(-dv1 / scenario.exhaust_velocity_m_s)
-    reward = -reference_penalty(dv1, mass, scenario.thrust_newton, duration_s) - reference_penalty(
-        dv2, mass_2, scenario.thrust_newton, duration_s
-    )
-    return reward, dv1, dv2
+    out = []
+    for prograde in (True, False):
+        v1_arc, v2_arc = lamberthub.izzo2015(
+            1.0, r1, r2, duration_s / u.time_s, prograde=prograde, atol=1e-12, rtol=1e-12
+        )
+        dv1 = np.linalg.norm(v1_arc - v1) * u.velocity_m_s
+        dv2 = np.linalg.norm(v2 - v2_arc) * u.velocity_m_s
+        mass_2 = mass * math.exp(-dv1 / scenario.exhaust_velocity_m_s)
+        reward = -reference_penalty(
+            dv1, mass, scenario.thrust_newton, duration_s
+        ) - reference_penalty(dv2, mass_2, scenario.thrust_newton, duration_s)
+        out.append((reward, dv1, dv2))
+    return out
 
 
 def test_earth_mars_lambert_reward_matches_lamberthub():
@@ -66,12 +70,12 @@ def test_earth_mars_lambert_reward_matches_lamberthub():
     for alpha in EARTH_MARS.lambert_alpha_grid:
         duration_s = alpha * EARTH_MARS.convergence_velocity_m_s * mass / EARTH_MARS.thrust_newton
         r2, v2 = target.state_at(t + duration_s / u.time_s)
-        candidates.append(
-            (
-                *reference_lambert_reward(EARTH_MARS, position, velocity, r2, v2, duration_s, mass),
-                duration_s,
+        candidates += [
+            (*arc, duration_s)
+            for arc in reference_lambert_rewards(
+                EARTH_MARS, position, velocity, r2, v2, duration_s, mass
             )
-        )
+        ]
     best = max(candidates, key=lambda c: c[0])
     assert ours.reward_m_s == pytest.approx(best[0], rel=1e-9)
     assert ours.delta_v_1_m_s == pytest.approx(best[1], rel=1e-9)
@@ -100,7 +104,9 @@ def test_landing_lambert_reward_uses_the_inertial_frame():
     for alpha in PSYCHE.lambert_alpha_grid:
         duration_s = alpha * PSYCHE.convergence_velocity_m_s * mass / PSYCHE.thrust_newton
         r2, v2 = to_inertial(target.position, np.zeros(3), t + duration_s / u.time_s)
-        rewards.append(reference_lambert_reward(PSYCHE, r1, v1, r2, v2, duration_s, mass)[0])
+        rewards += [
+            arc[0] for arc in reference_lambert_rewards(PSYCHE, r1, v1, r2, v2, duration_s, mass)
+        ]
     assert ours.reward_m_s == pytest.approx(max(rewards), rel=1e-9)
     assert ours.reward_m_s < -100.0
 
@@ -116,3 +122,39 @@ def test_lambert_reward_is_finite_for_an_impossible_end_state():
         EARTH_MARS, target, 3.0, np.array([-1.0, 0.5, 0.0]), np.array([0.1, -1.0, 0.0]), 300.0
     )
     assert math.isfinite(result.reward_m_s) and result.reward_m_s < -1e6
+
+
+def test_the_terminal_reward_takes_the_cheaper_sense_of_motion():
+    """The reported case: Psyche flown at full thrust toward the body until the 1 km event,
+    15.7 km from the target. The arc in the spacecraft's own sense of motion cost 23,852 m/s,
+    the other sense 1,630 m/s (lamberthub, same duration): the reward must take the cheaper."""
+    import gymnasium as gym
+
+    env = gym.make("SpaceGC/Psyche-v0")
+    env.reset(seed=0)
+    toward_body = -np.array(PSYCHE.initial_position_m) / np.linalg.norm(PSYCHE.initial_position_m)
+    while True:
+        *_, terminated, truncated, info = env.step(np.array([1.0, *toward_body]))
+        if terminated or truncated:
+            break
+    assert info["outcome"] == "target_event"
+    base = env.unwrapped
+    u = PSYCHE.units
+    omega = PSYCHE.rotation_rate_rad_s * u.time_s
+    t = info["time_of_flight_s"] / u.time_s
+    state = base._state
+    c, s_ = math.cos(omega * t), math.sin(omega * t)
+    rotation = np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1]])
+    r1 = rotation @ state[:3]
+    v1 = rotation @ (state[3:6] + np.cross([0, 0, omega], state[:3]))
+    duration_s = info["lambert_arc_duration_s"]
+    target_r = np.array(PSYCHE.target_position_m) / u.length_m
+    t2 = t + duration_s / u.time_s
+    c2, s2 = math.cos(omega * t2), math.sin(omega * t2)
+    rotation2 = np.array([[c2, -s2, 0], [s2, c2, 0], [0, 0, 1]])
+    r2, v2 = rotation2 @ target_r, rotation2 @ np.cross([0, 0, omega], target_r)
+    arcs = reference_lambert_rewards(PSYCHE, r1, v1, r2, v2, duration_s, info["mass_kg"])
+    cheaper, dearer = sorted(arcs, key=lambda arc: -arc[0])
+    assert dearer[1] + dearer[2] > 5 * (cheaper[1] + cheaper[2])  # the geometry of the report
+    assert sum(info["lambert_delta_v_m_s"]) == pytest.approx(cheaper[1] + cheaper[2], rel=1e-8)
+    assert info["terminal_reward"] >= cheaper[0] - 1e-6 * abs(cheaper[0])
