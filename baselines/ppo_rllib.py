@@ -221,7 +221,7 @@ def measure_costs(algorithm, rounds: int) -> dict[str, float]:
     }
 
 
-def main(argv: list[str] | None = None) -> None:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0],
         epilog="Outputs go to --out (default runs/ppo_rllib; runs/ is git-ignored): gcnet.npz "
@@ -303,17 +303,16 @@ def main(argv: list[str] | None = None) -> None:
     if args.quick:
         args.iterations, args.num_env_runners = 2, 2
         args.num_envs_per_env_runner, args.episodes_per_iteration = 2, 2
+    return args
 
-    import ray
 
-    algorithm, module, stats, batch = train(args)
+def write_outputs(args, algorithm, module, stats, batch, measured=None) -> Path:
+    """Write ``gcnet.npz`` and ``stats.json`` to ``args.out``; the path of the network."""
     weights = module.gcnet_parameters()
     loads = algorithm.env_runner_group.foreach_env_runner(
-        lambda runner: runner.network_load_stats(), local_env_runner=False
+        lambda runner: runner.network_load_stats(),
+        local_env_runner=algorithm.env_runner_group.num_remote_env_runners() == 0,
     )
-    measured = measure_costs(algorithm, args.measure) if args.measure > 0 else None
-    algorithm.stop()
-
     args.out.mkdir(parents=True, exist_ok=True)
     save_gcnet(
         args.out / "gcnet.npz",
@@ -343,6 +342,18 @@ def main(argv: list[str] | None = None) -> None:
             indent=1,
         )
     )
+    return args.out / "gcnet.npz"
+
+
+def main(argv: list[str] | None = None) -> None:
+    import ray
+
+    args = parse_args(argv)
+    algorithm, module, stats, batch = train(args)
+    measured = measure_costs(algorithm, args.measure) if args.measure > 0 else None
+    write_outputs(args, algorithm, module, stats, batch, measured)
+    algorithm.stop()
+    weights = module.gcnet_parameters()
 
     # One deterministic episode of the trained network, integrated in the dynamics.
     check = gym.make(args.env, control_mode="integrated", network_parameters=weights)

@@ -123,15 +123,16 @@ def n_plus_d_on_sample_end(*, env_runner=None, metrics_logger=None, samples=None
     are left out. Episodes still running (none in ``complete_episodes`` mode) are dropped."""
     from spacegc_envs.wrappers.redistribution import episode_records, redistribute_episode
 
+    scale = float((env_runner.config.env_config or {}).get("reward_scale", 1.0))
     kept = []
     for episode in samples:
         if not episode.is_done or len(episode) == 0:
             continue
         infos = episode.get_infos()[1:]  # infos[0] is the reset's
         result = redistribute_episode(episode_records(infos), "closest_approach")
-        n = int(result.n)
+        n = int(result.kept_steps)
         cut = episode if n == len(episode) else episode.slice(slice(0, n))
-        cut.set_rewards(new_data=np.asarray(result.rewards[:n], dtype=np.float32))
+        cut.set_rewards(new_data=np.asarray(result.rewards[:n] * scale, dtype=np.float32))
         cut.is_terminated, cut.is_truncated = True, False
         kept.append(cut)
     samples[:] = kept
