@@ -400,6 +400,7 @@ def data_summary(directory: Path) -> dict:
     return {
         "trajectories": trajectories,
         "samples_per_trajectory": manifest["samples"],
+        "sample_times": manifest.get("sample_times", "even"),
         "state_control_pairs": trajectories * manifest["samples"],
         "seed": manifest["seed"],
         "bundles": manifest["bundles"],
@@ -420,6 +421,8 @@ def run_case(recipe: dict, out: Path, data: Path | None, command: str, log=print
             bundles=bundles,
             seed=recipe["data"]["seed"],
             progress=False,
+            samples=int(recipe["data"].get("samples", 100)),
+            jitter=bool(recipe["data"].get("jitter", False)),
         )
     data_wall = time.perf_counter() - start
     dataset = torch_dataset(data)

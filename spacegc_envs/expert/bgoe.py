@@ -14,7 +14,13 @@ departure epoch by tf - T.
 
 Integration: heyoka's ``taylor_adaptive_batch`` (SIMD lanes), one ``propagate_grid`` per batch on
 the 100 sample times (backwards from tf to tf - T); the control at the samples comes from the
-compiled control law (:meth:`Problem.evaluate`).
+compiled control law (:meth:`Problem.evaluate`). The sample times are evenly spaced, or with
+``jitter=True`` each trajectory's interior samples are drawn uniformly within their own slot
+(the k-th in [k - 1/2, k + 1/2) spacings from the start; the first and last stay at the start and at
+tf): with an even grid every trajectory of a bundle is sampled at the same times, so a control
+switch that happens between two of them at about the same time on every trajectory is never
+sampled there (measured on Psyche: the braking burn's switch at 0.871 tf fell between samples at
+0.869 and 0.879, and a cloned network switched at 0.876 tf).
 
 On-disk format (a directory; readable without running code: JSON and ``numpy.load(...,
 allow_pickle=False)``):
@@ -135,6 +141,7 @@ class Generator:
         tolerance: float | None = DEFAULT_TOLERANCE,
         samples: int = SAMPLES,
         fast_math: bool = DEFAULT_FAST_MATH,
+        jitter: bool = False,
     ) -> None:
         self.solution = load_solution(solution) if isinstance(solution, str) else solution
         self.problem = self.solution.problem
@@ -142,6 +149,7 @@ class Generator:
         if samples < 2:
             raise ValueError(f"samples must be >= 2, got {samples!r}")
         self.samples = samples
+        self.jitter = bool(jitter)
         self.batch_size = batch_size or DEFAULT_BATCH
         if self.batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size!r}")
@@ -181,17 +189,36 @@ class Generator:
         return lam
 
     # -- one batch of backward integrations ----------------------------------------------------
-    def integrate(self, final_costates: np.ndarray, duration: float):
-        """Backward integration of len(final_costates) extremals over ``duration``.
+    def sample_times(self, count: int, duration: float, rng: np.random.Generator | None):
+        """(count, samples) increasing sample times from tf - duration to tf (module doc)."""
+        tf, S = self.solution.time_of_flight, self.samples
+        slots = np.tile(np.arange(S, dtype=float), (count, 1))
+        if self.jitter:
+            if rng is None:
+                raise ValueError("jittered sample times need a random generator")
+            slots[:, 1:-1] += rng.uniform(-0.5, 0.5, size=(count, S - 2))
+        times = tf - duration + duration * slots / (S - 1)
+        times[:, -1] = tf
+        return times
+
+    def integrate(
+        self,
+        final_costates: np.ndarray,
+        duration: float,
+        times: np.ndarray | None = None,
+    ):
+        """Backward integration of len(final_costates) extremals over ``duration``, sampled at
+        ``times`` ((count, samples) increasing, ending at tf; default: the even grid).
 
         Returns (z (count, samples, 2n) in increasing time, ok (count,) bool).
         """
         B, n = self.batch_size, self.n
         count = len(final_costates)
         tf = self.solution.time_of_flight
-        grid_1d = tf - duration + np.linspace(0.0, duration, self.samples)
-        grid_1d[-1] = tf
-        grid = np.repeat(grid_1d[::-1, None], B, axis=1)  # backwards, lanes in columns
+        if times is None:
+            grid_1d = tf - duration + np.linspace(0.0, duration, self.samples)
+            grid_1d[-1] = tf
+            times = np.tile(grid_1d, (count, 1))
         out = np.empty((count, self.samples, 2 * n))
         ok = np.zeros(count, dtype=bool)
         # All initial states at once (padding lanes repeat the first real one of their batch).
@@ -203,15 +230,22 @@ class Generator:
         initial[:, :n, :] = self.solution.final_state[None, :, None]
         initial[:, n:, :] = lam.reshape(padded // B, B, n).transpose(0, 2, 1)
         timeout = hy.taylor_outcome.time_limit
-        times = np.full(B, tf)
+        start_times = np.full(B, tf)
+        # Per-lane grids, backwards (samples, B); padding lanes repeat the batch's first grid.
+        padded_times = np.empty((padded, self.samples))
+        padded_times[:count] = times
+        padded_times[count:] = times[(count - 1) // B * B]
+        grids = padded_times[:, ::-1].reshape(padded // B, B, self.samples).transpose(0, 2, 1)
         epsilon = None if self.problem.time_optimal else self.solution.epsilon
         for k, start in enumerate(range(0, count, B)):
             lanes = min(B, count - start)
-            self.ta.set_time(times)
+            self.ta.set_time(start_times)
             self.ta.state[:] = initial[k]
             if epsilon is not None:
                 self.ta.pars[0, :] = epsilon
-            values = self.ta.propagate_grid(grid)[-1]  # (samples, 2n, B), backwards
+            values = self.ta.propagate_grid(np.ascontiguousarray(grids[k]))[
+                -1
+            ]  # (samples, 2n, B), backwards
             ok[start : start + lanes] = [res[0] == timeout for res in self.ta.propagate_res[:lanes]]
             out[start : start + lanes] = np.moveaxis(values[::-1, :, :lanes], 2, 0)
         ok &= np.all(np.isfinite(out), axis=(1, 2))
@@ -255,31 +289,44 @@ class Generator:
         while accepted < bundle.count and attempted < limit:
             lam = self.perturbed_final_costates(bundle.perturbation, batch, rng)
             valid = np.all(np.isfinite(lam), axis=1)
-            z, ok = self.integrate(lam[valid], duration)
+            times = self.sample_times(int(np.count_nonzero(valid)), duration, rng)
+            z, ok = self.integrate(lam[valid], duration, times)
             attempted += batch
             keep = ok & self.in_box(z)
             keep[keep] = self.above_surface(z[keep])
             qualified += int(np.count_nonzero(keep))
-            z, lam_kept = z[keep], lam[valid][keep]
-            z, lam_kept = z[: bundle.count - accepted], lam_kept[: bundle.count - accepted]
+            z, lam_kept, times = z[keep], lam[valid][keep], times[keep]
+            room = bundle.count - accepted
+            z, lam_kept, times = z[:room], lam_kept[:room], times[:room]
             accepted += len(z)
             if progress is not None:
                 progress.update(len(z))
             if len(z):
                 tally = {"attempted": attempted, "qualified": qualified}
-                yield self.arrays(z, lam_kept, duration), tally
+                yield self.arrays(z, lam_kept, duration, times), tally
 
-    def arrays(self, z: np.ndarray, final_costates: np.ndarray, duration: float) -> dict:
-        """The stored arrays of trajectories z (N, samples, 2n)."""
+    def arrays(
+        self,
+        z: np.ndarray,
+        final_costates: np.ndarray,
+        duration: float,
+        times: np.ndarray | None = None,
+    ) -> dict:
+        """The stored arrays of trajectories z (N, samples, 2n) sampled at ``times``
+        ((N, samples) absolute; default the even grid)."""
         n = self.n
         ev = self.problem.evaluate(z, self.solution.epsilon, with_rhs=False)
-        times = np.linspace(0.0, duration, self.samples)
+        tf = self.solution.time_of_flight
+        if times is None:
+            time_to_go = np.tile(duration - np.linspace(0.0, duration, self.samples), (len(z), 1))
+        else:
+            time_to_go = tf - times
         h = ev["hamiltonian"]
         return {
             "state": z[:, :, :n].astype(np.float32),
             "throttle": ev["throttle"].astype(np.float32),
             "direction": ev["direction"].astype(np.float32),
-            "time_to_go": np.tile((duration - times).astype(np.float32), (len(z), 1)),
+            "time_to_go": time_to_go.astype(np.float32),
             "initial_state": z[:, 0, :n].copy(),
             "final_costates": final_costates.copy(),
             "time_of_flight": np.full(len(z), duration),
@@ -297,9 +344,13 @@ def generate(
     batch_size: int | None = None,
     progress: bool = True,
     max_attempts_factor: int = 200,
+    samples: int = SAMPLES,
+    jitter: bool = False,
 ) -> dict:
-    """Write a BGOE dataset to ``out_dir`` (chunks + manifest); returns the manifest."""
-    generator = Generator(solution, batch_size=batch_size)
+    """Write a BGOE dataset to ``out_dir`` (chunks + manifest); returns the manifest.
+
+    ``samples`` per trajectory; ``jitter``: random interior sample times (module doc)."""
+    generator = Generator(solution, batch_size=batch_size, samples=samples, jitter=jitter)
     problem = generator.problem
     name = problem.scenario.name
     bundles = DEFAULT_BUNDLES[name] if bundles is None else tuple(bundles)
@@ -361,6 +412,7 @@ def generate(
         "units": {"length_m": units.length_m, "time_s": units.time_s, "mass_kg": units.mass_kg},
         "state_names": list(STATE_NAMES[: problem.n]),
         "samples": generator.samples,
+        "sample_times": "jittered" if generator.jitter else "even",
         "epsilon": generator.solution.epsilon,
         "box": {"dr": generator.box[0], "dv": generator.box[1]},
         "nominal_time_of_flight": generator.solution.time_of_flight,
