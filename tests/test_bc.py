@@ -118,3 +118,31 @@ def test_quick_run_writes_a_network_and_its_card(bc, tmp_path, capsys):
 def test_training_seeds_stay_below_the_protocol_splits(bc, tmp_path):
     with pytest.raises(SystemExit):
         bc.main(["--seed", str(2**30), "--quick", "--out", str(tmp_path)])
+
+
+def test_jittered_bgoe_samples_lie_in_their_slots_on_the_trajectory(tmp_path):
+    """The recipes' jittered sample times: each interior sample within its own slot, the start and
+    tf kept, and the states consistent with those times (finite differences of the position match
+    the velocity as closely as on the even grid)."""
+    from spacegc_envs.expert.bgoe import Bundle, generate, load_arrays
+
+    errors = {}
+    for jitter in (False, True):
+        out = tmp_path / str(jitter)
+        manifest = generate("psyche", out, bundles=(Bundle(5e-5, 1.0, 16),), jitter=jitter)
+        assert manifest["sample_times"] == ("jittered" if jitter else "even")
+        arrays = load_arrays(out)
+        tof = arrays["time_of_flight"][:, None]
+        elapsed = tof - arrays["time_to_go"].astype(float)
+        slot = elapsed / tof * 99
+        assert np.all(np.abs(slot - np.arange(100)) <= 0.5 + 1e-4)
+        assert np.all(np.diff(elapsed, axis=1) > 0) and np.all(arrays["time_to_go"][:, -1] == 0)
+        np.testing.assert_allclose(elapsed[:, 0], 0.0, atol=1e-6)
+        if jitter:
+            assert np.abs(slot - np.arange(100)).max() > 0.3
+        state = arrays["state"].astype(float)
+        dt = np.diff(elapsed, axis=1)[..., None]
+        velocity = np.diff(state[:, :, :3], axis=1) / dt
+        mean = 0.5 * (state[:, 1:, 3:6] + state[:, :-1, 3:6])
+        errors[jitter] = np.abs(velocity - mean).max() / np.abs(mean).max()
+    assert errors[True] < 4 * errors[False] < 0.1, errors
