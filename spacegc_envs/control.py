@@ -31,6 +31,10 @@ powers cost 1.7x again at 1e-7 (their poles lie closer to the real axis).
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
+
 # Actions may exceed the Box by this much (float32 round-off); beyond it they are refused.
 ACTION_BOUND_TOLERANCE = 1e-6
 # eps of the coast rule (module doc): the direction norm below which the thrust fades out.
@@ -56,8 +60,42 @@ def thrust_of_direction(
     q = dx * dx + dy * dy + dz * dz
     q2 = q * q
     s = q2 + _EPS4
-    inverse_norm = s**-0.25
+    # s^(-1/4) through square roots, which are correctly rounded in C and in numpy alike, so that
+    # the vectorised form below gives these numbers bit for bit (numpy's pow does not always).
+    inverse_norm = 1.0 / math.sqrt(math.sqrt(s))
     return q2 / s, (dx * inverse_norm, dy * inverse_norm, dz * inverse_norm)
+
+
+def checked_actions(actions) -> np.ndarray:
+    """Actions of many lanes ``(n, action_dim)`` as float64; ``ValueError`` naming the first lane
+    with a component outside [-1, 1] (beyond round-off) or not finite."""
+    actions = np.asarray(actions, dtype=np.float64)
+    bound = 1.0 + ACTION_BOUND_TOLERANCE
+    # False for NaN as well as for out-of-range values.
+    valid = ((actions >= -bound) & (actions <= bound)).all(axis=1)
+    if not valid.all():
+        lane = int(np.flatnonzero(~valid)[0])
+        raise ValueError(
+            f"action {actions[lane].tolist()} of lane {lane} has a component outside [-1, 1] "
+            "or not finite"
+        )
+    return actions
+
+
+def actions_to_controls(actions: np.ndarray, fuel_optimal: bool) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`action_to_control` of many lanes at once, bit for bit: ``(throttle tau phi (n,),
+    direction n (3, n))`` of checked actions ``(n, action_dim)``."""
+    if fuel_optimal:
+        throttle = np.clip(0.5 * (actions[:, 0] + 1.0), 0.0, 1.0)
+        dx, dy, dz = actions[:, 1], actions[:, 2], actions[:, 3]
+    else:
+        throttle = np.ones(actions.shape[0])
+        dx, dy, dz = actions[:, 0], actions[:, 1], actions[:, 2]
+    q = dx * dx + dy * dy + dz * dz
+    q2 = q * q
+    s = q2 + _EPS4
+    inverse_norm = 1.0 / np.sqrt(np.sqrt(s))
+    return throttle * (q2 / s), np.stack([dx * inverse_norm, dy * inverse_norm, dz * inverse_norm])
 
 
 def action_to_control(action, fuel_optimal: bool) -> tuple[float, tuple[float, float, float]]:

@@ -29,6 +29,10 @@ class FixedTarget:
         """``(|r - r_T|, |v - v_T|)`` of a state (a sequence of floats) at time ``t``."""
         return _errors(state, self._position, self._velocity)
 
+    def errors_many(self, states: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`errors` of many states at once, bit for bit: ``states`` (>= 6, n), ``t`` (n,)."""
+        return _errors_many(states, self._position, self._velocity)
+
     def position_expression(self, time: hy.expression) -> tuple[hy.expression, ...]:
         return tuple(hy.expression(float(c)) for c in self.position)
 
@@ -86,6 +90,36 @@ class KeplerTarget:
         """``(|r - r_T(t)|, |v - v_T(t)|)`` of a state (a sequence of floats) at time ``t``."""
         return _errors(state, *self._perifocal_state(t))
 
+    def errors_many(self, states: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`errors` of many states at once, bit for bit: ``states`` (>= 6, n), ``t`` (n,).
+
+        The same arithmetic as the scalar path, element by element: Newton's iteration stops per
+        state where the scalar one would, and the angle is reduced as ``math.remainder`` does
+        (``fmod`` is exact, and so is the one correction by 2 pi that follows, by Sterbenz)."""
+        e = self.eccentricity
+        two_pi = 2 * math.pi
+        mean = np.fmod(self.mean_anomaly_0 + self.mean_motion * np.asarray(t, dtype=float), two_pi)
+        mean = np.where(mean > 0.5 * two_pi, mean - two_pi, mean)
+        mean = np.where(mean < -0.5 * two_pi, mean + two_pi, mean)
+        big_e = mean + e * np.sin(mean) / (1.0 - np.sin(mean + e) + np.sin(mean))
+        active = np.ones(big_e.shape, dtype=bool)
+        for _ in range(50):
+            f = big_e - e * np.sin(big_e) - mean
+            step = f / (1.0 - e * np.cos(big_e))
+            big_e = np.where(active, big_e - step, big_e)
+            active &= ~(np.abs(step) < 1e-15)
+            if not active.any():
+                break
+        a, b = self.semi_major_axis, self._b
+        cos_e, sin_e = np.cos(big_e), np.sin(big_e)
+        edot = self.mean_motion / (1.0 - e * cos_e)
+        along_p, along_q = a * (cos_e - e), b * sin_e
+        speed_p, speed_q = -a * sin_e * edot, b * cos_e * edot
+        p, q = self._p, self._q
+        position = [along_p * p[k] + along_q * q[k] for k in range(3)]
+        velocity = [speed_p * p[k] + speed_q * q[k] for k in range(3)]
+        return _errors_many(states, position, velocity)
+
     def _perifocal_state(self, t: float) -> tuple[list[float], list[float]]:
         # Scalar arithmetic: this runs at every environment step, for the info's errors.
         big_e = self._eccentric_anomaly(t)
@@ -114,6 +148,12 @@ def _errors(state, position, velocity) -> tuple[float, float]:
     dx, dy, dz = state[0] - position[0], state[1] - position[1], state[2] - position[2]
     du, dv, dw = state[3] - velocity[0], state[4] - velocity[1], state[5] - velocity[2]
     return math.sqrt(dx * dx + dy * dy + dz * dz), math.sqrt(du * du + dv * dv + dw * dw)
+
+
+def _errors_many(states, position, velocity) -> tuple[np.ndarray, np.ndarray]:
+    dx, dy, dz = states[0] - position[0], states[1] - position[1], states[2] - position[2]
+    du, dv, dw = states[3] - velocity[0], states[4] - velocity[1], states[5] - velocity[2]
+    return np.sqrt(dx * dx + dy * dy + dz * dz), np.sqrt(du * du + dv * dv + dw * dw)
 
 
 def make_target(motion: str, position, velocity) -> FixedTarget | KeplerTarget:

@@ -324,3 +324,78 @@ def test_make_vec_passes_lane_wrappers_and_calls_reach_through_them():
     vector.reset(seed=0)
     _, _, _, _, infos = vector.step(np.tile([1.0, 0.0, 0.0], (2, 1)))
     assert infos["thrust_execution_error"].shape == (2, 3)
+
+
+def _fly_lanes(vector, n_steps, seed=0, guided=False):
+    """Every step's (observations, rewards, terminated, truncated, infos) with mixed actions:
+    random, near-zero directions, exact zeros and ZEM/ZEV plus noise (landings reach the
+    surface, episodes end and autoreset)."""
+    n, shape = vector.num_envs, vector.single_action_space.shape
+    rng = np.random.default_rng(seed)
+    scenario = vector.envs[0].unwrapped.scenario
+    guidance = ZemZevGuidance(scenario) if guided else None
+    observations, _ = vector.reset(seed=11)
+    flight_times = np.zeros(n)
+    out = []
+    for step in range(n_steps):
+        actions = rng.uniform(-1.0, 1.0, (n, *shape))
+        if guidance is not None:
+            actions = np.clip(
+                [guidance(observations[i], flight_times[i]) for i in range(n)]
+                + rng.normal(0.0, 0.3, actions.shape),
+                -1.0,
+                1.0,
+            )
+        if step % 5 == 0:
+            actions[0, -3:] = 1e-7 * rng.choice([-1.0, 1.0], 3)
+        if step % 7 == 0:
+            actions[-1] = 0.0
+        result = vector.step(actions)
+        observations = result[0]
+        flight_times = np.where(result[2] | result[3], 0.0, result[4]["time_of_flight_s"])
+        out.append(result)
+    return out
+
+
+def _assert_same_info(a, b):
+    assert a.keys() == b.keys()
+    for key, value in b.items():
+        if isinstance(value, dict):
+            _assert_same_info(a[key], value)
+        elif value.dtype == object:  # final_obs: one array (or None) per lane
+            for x, y in zip(a[key], value, strict=True):
+                np.testing.assert_array_equal(x, y, err_msg=key)
+        else:
+            np.testing.assert_array_equal(a[key], value, err_msg=key)
+
+
+def _assert_same_steps(fast, slow):
+    for a, b in zip(fast, slow, strict=True):
+        for part_a, part_b in zip(a[:4], b[:4], strict=True):
+            np.testing.assert_array_equal(part_a, part_b)
+        _assert_same_info(a[4], b[4])
+
+
+@pytest.mark.parametrize("autoreset", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+@pytest.mark.parametrize(
+    ("env_id", "mode", "n_steps", "guided"),
+    [
+        ("SpaceGC/GTOC11-v0", "zoh", 120, False),
+        ("SpaceGC/EarthMars-v0", "zoh", 120, False),
+        ("SpaceGC/Psyche-v0", "zoh", 250, True),
+        ("SpaceGC/67P-v0", "zoh", 120, True),
+        ("SpaceGC/EarthMars-v0", "integrated", 80, False),
+        ("SpaceGC/Psyche-v0", "integrated", 150, True),
+    ],
+)
+def test_the_array_path_steps_bit_for_bit_as_lane_by_lane(env_id, mode, n_steps, guided, autoreset):
+    """The array path (no per-lane Python for the lanes that go on) against the same batched env
+    stepped lane by lane through each environment's own _begin_step / _finish_step."""
+    runs = []
+    for array_path in (True, False):
+        vector = gym.make_vec(env_id, num_envs=5, control_mode=mode, autoreset_mode=autoreset)
+        vector._array_path = array_path
+        runs.append(_fly_lanes(vector, n_steps, guided=guided))
+    _assert_same_steps(*runs)
+    ended = sum(int((r[2] | r[3]).sum()) for r in runs[0])
+    assert ended > 0  # episodes ended and were reset on the way

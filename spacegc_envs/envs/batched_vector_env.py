@@ -37,6 +37,7 @@ run between the two; any other wrapper needs ``vectorization_mode="sync"``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
 
@@ -46,6 +47,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from spacegc_envs import control
 from spacegc_envs.envs.control_modes import IntegratedPolicy
 from spacegc_envs.envs.scenario_envs import Comet67PEnv, EarthMarsEnv, GTOC11Env, PsycheEnv
 from spacegc_envs.envs.spacecraft_env import STEP_INFO_KEYS, SpacecraftGuidanceEnv
@@ -106,39 +108,39 @@ class BatchLane:
         stepped on its own."""
         targets = np.array(self._times)
         targets[self._index] = t
-        return (propagate_lanes(self._batch, [self._index], targets, max_steps)[self._index],)
+        outcomes = propagate_lanes(self._batch, [self._index], targets, max_steps)
+        return (int(outcomes[self._index]),)
 
 
-def propagate_lanes(batch, lanes: list[int], targets: np.ndarray, max_steps: int) -> dict[int, int]:
-    """Integrate ``lanes`` of ``batch`` to their ``targets`` (the other lanes' targets must be
-    their current times, so they stay put), each in at most ``max_steps`` Taylor steps; the heyoka
-    outcome of each lane (``step_limit`` for one that ran out of steps). ``targets`` is
-    modified."""
-    outcomes: dict[int, int] = {}
-    running, times = lanes, batch.time
-    steps_taken = dict.fromkeys(lanes, 0)
+def propagate_lanes(batch, lanes, targets: np.ndarray, max_steps: int) -> np.ndarray:
+    """Integrate ``lanes`` (indices) of ``batch`` to their ``targets`` (the other lanes' targets
+    must be their current times, so they stay put), each in at most ``max_steps`` Taylor steps;
+    the heyoka outcome of each lane (``step_limit`` for one that ran out of steps), an int array
+    over all lanes (meaningful at ``lanes``). ``targets`` is modified."""
+    n = len(targets)
+    outcomes = np.full(n, _TIME_LIMIT, dtype=np.int64)
+    running = np.zeros(n, dtype=bool)
+    running[lanes] = True
+    steps_taken = np.zeros(n, dtype=np.int64)
+    times = batch.time
     for _ in range(_MAX_PROPAGATION_CALLS):
-        if not running:
+        if not running.any():
             return outcomes
         # The lane with the fewest steps left bounds the call; the others resume in the next.
-        batch.propagate_until(targets, max_steps=max_steps - max(steps_taken[i] for i in running))
+        batch.propagate_until(targets, max_steps=max_steps - int(steps_taken[running].max()))
         results = batch.propagate_res
-        still_running = []
-        for i in running:
-            outcome = int(results[i][0])
-            steps_taken[i] += int(results[i][3])
-            if outcome == _STEP_LIMIT and steps_taken[i] < max_steps:
-                outcome = _STOPPED_FOR_ANOTHER_LANE
-            if outcome == _STOPPED_FOR_ANOTHER_LANE:
-                still_running.append(i)
-            else:
-                outcomes[i] = outcome
-                # Held where it stopped while the other lanes go on.
-                targets[i] = times[i]
-        running = still_running
+        # .value: a tenth of the cost of int() on heyoka's outcome enum.
+        codes = np.array([result[0].value for result in results])
+        steps_taken[running] += np.array([result[3] for result in results])[running]
+        codes[(codes == _STEP_LIMIT) & (steps_taken < max_steps)] = _STOPPED_FOR_ANOTHER_LANE
+        done = running & (codes != _STOPPED_FOR_ANOTHER_LANE)
+        outcomes[done] = codes[done]
+        # Held where they stopped while the other lanes go on.
+        targets[done] = times[done]
+        running &= ~done
     raise RuntimeError(
-        f"the batch integration of lanes {running} did not reach the step end in "
-        f"{_MAX_PROPAGATION_CALLS} calls"
+        f"the batch integration of lanes {np.flatnonzero(running).tolist()} did not reach the "
+        f"step end in {_MAX_PROPAGATION_CALLS} calls"
     )
 
 
@@ -197,6 +199,13 @@ class BatchedVectorEnv(VectorEnv):
             self._pre_activation = control.pre_activation_function(num_envs)
             self._z = np.empty((control.action_dim, num_envs))
         self._autoreset = np.zeros(num_envs, dtype=bool)
+        # The array path (see _begin_array_step) serves lanes with no wrapper and no rendering,
+        # in zero-order hold and integrated mode; the impulsive mode steps lane by lane.
+        self._array_path = (
+            not lane_wrappers
+            and self.render_mode is None
+            and first._control.name in ("zoh", "integrated")
+        )
         self._observations = np.zeros(
             (num_envs, *self.single_observation_space.shape),
             dtype=self.single_observation_space.dtype,
@@ -240,7 +249,7 @@ class BatchedVectorEnv(VectorEnv):
         return self._observations.copy(), infos
 
     def step(self, actions):
-        rewards, terminated, truncated, lane_infos, finals = self.step_lanes(actions)
+        rewards, terminated, truncated, lane_infos, finals, array_infos = self.step_lanes(actions)
         infos: dict = {}
         for i, final_observation, final_info in finals:
             infos = self._add_info(
@@ -251,15 +260,18 @@ class BatchedVectorEnv(VectorEnv):
             rewards,
             terminated,
             truncated,
-            self._merge_infos(infos, lane_infos),
+            self._merge_infos(infos, lane_infos, array_infos),
         )
 
     def step_lanes(self, actions):
         """:meth:`step` with per-lane results, for adapters to other vector-env APIs (SB3):
-        ``(rewards, terminated, truncated, lane_infos, finals)``, where ``lane_infos`` are
-        ``(lane, info)`` pairs (the reset info of a lane reset in this call) and ``finals`` are
-        ``(lane, final observation, final info)`` of the episodes that ended and were reset in
-        this call (``SAME_STEP``). The observations are in :attr:`observations`."""
+        ``(rewards, terminated, truncated, lane_infos, finals, array_infos)``. ``lane_infos`` are
+        ``(lane, info)`` pairs (the lanes stepped one by one, and the reset info of a lane reset
+        in this call); ``array_infos`` is ``(lanes, {key: values})``, the step infos
+        (:data:`STEP_INFO_KEYS`) of the lanes stepped on the array path, as arrays over those
+        lanes; ``finals`` are ``(lane, final observation, final info)`` of the episodes that ended
+        and were reset in this call (``SAME_STEP``). The observations are in
+        :attr:`observations`."""
         n, envs, lanes, batch = self.num_envs, self._bases, self.envs, self._batch
         actions = np.asarray(actions, dtype=np.float64)
         expected = (n, *self.single_action_space.shape)
@@ -273,11 +285,23 @@ class BatchedVectorEnv(VectorEnv):
         if self._pre_activation is not None:
             # Valid for the lanes in the batch (stage 0), whose state and weights it holds.
             self._pre_activation(batch.state, pars=batch.pars, outputs=self._z)
-            z = self._z.T.tolist()
+            z = self._z
         starts: list = [None] * n
         in_batch, alone = [], []
-        for i, env in enumerate(envs):
-            if self.autoreset_mode is AutoresetMode.NEXT_STEP and self._autoreset[i]:
+        resetting = self._autoreset if self.autoreset_mode is AutoresetMode.NEXT_STEP else None
+        if self._array_path:
+            eligible = np.array(
+                [e._stage == 0 and not e._needs_reset and not e._control.faulted for e in envs]
+            )
+            if resetting is not None:
+                eligible &= ~resetting
+            on_array = np.flatnonzero(eligible).tolist()
+            one_by_one = np.flatnonzero(~eligible).tolist()
+        else:
+            on_array, one_by_one = [], range(n)
+        for i in one_by_one:
+            env = envs[i]
+            if resetting is not None and resetting[i]:
                 self._observations[i], info = lanes[i].reset()
                 lane_infos.append((i, info))
                 continue
@@ -285,7 +309,7 @@ class BatchedVectorEnv(VectorEnv):
             for wrapper in self._chains[i]:
                 action = wrapper.step_before(action)
             if env._stage == 0:
-                starts[i] = env._begin_step(action, None if z is None else z[i])
+                starts[i] = env._begin_step(action, None if z is None else z[:, i].tolist())
                 in_batch.append(i)
             else:
                 starts[i] = env._begin_step(action)
@@ -293,10 +317,21 @@ class BatchedVectorEnv(VectorEnv):
 
         # After the resets above: lanes not integrated here must stay where they now are.
         targets = self._times.copy()
+        array_start = None
+        if on_array:
+            array_start = self._begin_array_step(on_array, actions[on_array], z, targets)
         for i in in_batch:
             targets[i] = starts[i][1]
-        outcomes = propagate_lanes(batch, in_batch, targets, self._taylor_step_limit)
-        results = [(i, envs[i]._finish_step(starts[i], outcomes[i])) for i in in_batch]
+        outcomes = propagate_lanes(batch, on_array + in_batch, targets, self._taylor_step_limit)
+        results = [(i, envs[i]._finish_step(starts[i], int(outcomes[i]))) for i in in_batch]
+        array_infos: tuple = ((), {})
+        if on_array:
+            array_infos = self._finish_array_step(on_array, array_start, outcomes, rewards)
+            for i, t0, t_next, mass_before in array_infos[2]:
+                # Lanes whose episode ends this step finish one by one.
+                start = (t0, t_next, mass_before)
+                results.append((i, envs[i]._finish_step(start, int(outcomes[i]))))
+            array_infos = array_infos[:2]
         for i in alone:
             outcome = envs[i]._propagate(starts[i][1])
             results.append((i, envs[i]._finish_step(starts[i], outcome)))
@@ -313,7 +348,88 @@ class BatchedVectorEnv(VectorEnv):
                 self._observations[i], info = lanes[i].reset()
             lane_infos.append((i, info))
         self._autoreset = terminated | truncated
-        return rewards, terminated, truncated, lane_infos, finals
+        return rewards, terminated, truncated, lane_infos, finals, array_infos
+
+    # The array path: lanes in the batch, with no wrapper, fault or rendering, are stepped by array
+    # operations over all of them, with the same arithmetic as the scalar environment's
+    # _begin_step and _finish_step (bit for bit: tested), and only the lanes whose episode ends
+    # finish one by one.
+    def _begin_array_step(self, on_array: list[int], actions: np.ndarray, z, targets) -> tuple:
+        first, pars, state = self._bases[0], self._batch.pars, self._batch.state
+        actions = control.checked_actions(actions)
+        if first._control.name == "zoh":
+            throttle, direction = control.actions_to_controls(actions, first._fuel_optimal)
+            off = throttle == 0.0
+            pars[0, on_array] = throttle
+            # + 0.0 as the scalar path's added (zero) thrust error does: -0.0 becomes 0.0.
+            pars[1, on_array] = np.where(off, 1.0, direction[0] + 0.0)
+            pars[2, on_array] = np.where(off, 0.0, direction[1] + 0.0)
+            pars[3, on_array] = np.where(off, 0.0, direction[2] + 0.0)
+        else:  # integrated: the held perturbation in pre-activation space
+            n_a = first._control.action_dim
+            bound = 1.0 - first._control.ACTION_MARGIN
+            held = np.clip(actions, -bound, bound).T.tolist()
+            z_lanes = z[:, on_array].tolist()
+            for k in range(n_a):
+                # math.atanh, as the scalar path (numpy's arctanh rounds differently).
+                pars[k, on_array] = [
+                    math.atanh(value) - zk for value, zk in zip(held[k], z_lanes[k], strict=True)
+                ]
+            pars[n_a, on_array] = 1.0
+            pars[n_a + 1 : n_a + 4, on_array] = 0.0
+        t0 = self._times[on_array]
+        t_next = np.minimum(t0 + first._step_interval, first._time_limit)
+        mass_before = state[6, on_array] if first._fuel_optimal else np.ones(len(on_array))
+        targets[on_array] = t_next
+        return t0, t_next, mass_before
+
+    def _finish_array_step(self, on_array, start, outcomes, rewards):
+        """Rewards, observations and step infos of the array lanes that go on; ``(lanes, infos,
+        ending)`` with ``ending`` the ``(lane, t0, t_next, mass_before)`` of those whose episode
+        ends (an event, a limit): they finish one by one."""
+        first, envs, state = self._bases[0], self._bases, self._batch.state
+        t0, t_next, mass_before = start
+        lanes = np.asarray(on_array)
+        t1 = self._times[lanes]
+        steps = np.array([envs[i]._steps for i in on_array]) + 1
+        goes_on = (
+            (outcomes[lanes] == _TIME_LIMIT)
+            & (t1 < first._time_limit)
+            & (steps < first._step_limit)
+        )
+        ending = [
+            (int(i), float(a), float(b), float(m))
+            for i, a, b, m in zip(
+                lanes[~goes_on], t0[~goes_on], t_next[~goes_on], mass_before[~goes_on], strict=True
+            )
+        ]
+        lanes, t0, t1 = lanes[goes_on], t0[goes_on], t1[goes_on]
+        for i in lanes.tolist():
+            envs[i]._steps += 1
+        states = state[:, lanes]
+        u = first.units
+        if first._fuel_optimal:
+            # math.log, as the scalar path (numpy's log rounds differently in the last bit).
+            c = first._exhaust_velocity_m_s
+            rewards[lanes] = [
+                c * math.log(m1 / m0)
+                for m1, m0 in zip(states[6].tolist(), mass_before[goes_on].tolist(), strict=True)
+            ]
+            mass_fraction = states[6]
+        else:
+            rewards[lanes] = -(t1 - t0) * first._time_reward_scale
+            mass_fraction = np.ones(len(lanes))
+        self._observations[lanes] = states.T
+        e_r, e_v = first._target.errors_many(states, t1)
+        mass_kg = mass_fraction * u.mass_kg
+        infos = {
+            "time_of_flight_s": t1 * u.time_s,
+            "position_error_m": e_r * u.length_m,
+            "velocity_error_m_s": e_v * u.velocity_m_s,
+            "mass_kg": mass_kg,
+            "final_mass_fraction": mass_kg / first.scenario.mass_kg,
+        }
+        return lanes, infos, ending
 
     @property
     def observations(self) -> np.ndarray:
@@ -326,20 +442,29 @@ class BatchedVectorEnv(VectorEnv):
         self._autoreset[lane] = False
         return self._observations[lane].copy(), info
 
-    def _merge_infos(self, infos: dict, lane_infos: list) -> dict:
-        """Gymnasium's vector ``info`` layout (arrays and ``_key`` masks) from per-lane infos,
-        with a fast path for the common mid-episode step (only the :data:`STEP_INFO_KEYS`)."""
-        if not infos and all(info.keys() == _STEP_INFO_KEY_SET for _, info in lane_infos):
+    def _merge_infos(self, infos: dict, lane_infos: list, array_infos: tuple = ((), {})) -> dict:
+        """Gymnasium's vector ``info`` layout (arrays and ``_key`` masks) from the array lanes'
+        step infos and the other lanes' infos; the step keys are filled as arrays, the rest (the
+        end of an episode, resets) lane by lane as Gymnasium's own vector envs do."""
+        array_lanes, array_values = array_infos
+        step_lanes = [(i, info) for i, info in lane_infos if info.keys() == _STEP_INFO_KEY_SET]
+        others = [(i, info) for i, info in lane_infos if info.keys() != _STEP_INFO_KEY_SET]
+        if len(array_lanes) or step_lanes:
             mask = np.zeros(self.num_envs, dtype=bool)
             values = np.zeros((len(STEP_INFO_KEYS), self.num_envs))
-            for i, info in lane_infos:
+            if len(array_lanes):
+                mask[array_lanes] = True
+                for row, key in zip(values, STEP_INFO_KEYS, strict=True):
+                    row[array_lanes] = array_values[key]
+            for i, info in step_lanes:
                 values[:, i] = list(info.values())
                 mask[i] = True
-            merged = {}
             for key, row in zip(STEP_INFO_KEYS, values, strict=True):
-                merged[key], merged[f"_{key}"] = row, mask.copy()
-            return merged
-        for i, info in lane_infos:
+                if key in infos:
+                    infos[key][mask], infos[f"_{key}"][mask] = row[mask], True
+                else:
+                    infos[key], infos[f"_{key}"] = row, mask.copy()
+        for i, info in others:
             infos = self._add_info(infos, info, i)
         return infos
 

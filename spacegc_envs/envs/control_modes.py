@@ -46,6 +46,8 @@ class ControlMode:
         self.action_dim = 4 if fuel_optimal else 3
         self.engine_on = True
         self.thrust_error = (0.0, 0.0, 0.0)
+        # Whether an actuator fault is set (the batched vector env's array path has none).
+        self.faulted = False
 
     def expressions(self):
         """``(throttle, (ux, uy, uz))`` heyoka expressions for the equations of motion."""
@@ -81,6 +83,7 @@ class ControlMode:
     def set_actuator_error(self, engine_on: bool, thrust_error: tuple[float, float, float]) -> None:
         self.engine_on = engine_on
         self.thrust_error = thrust_error
+        self.faulted = not engine_on or any(c != 0.0 for c in thrust_error)
 
 
 class ZeroOrderHold(ControlMode):

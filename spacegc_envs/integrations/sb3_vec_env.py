@@ -79,11 +79,18 @@ def batched_sb3_vec_env_class():
         def step_wait(self):
             if self._actions is None:
                 raise RuntimeError("step_wait() called without step_async()")
-            rewards, terminated, truncated, lane_infos, finals = self.vector.step_lanes(
-                self._actions
+            rewards, terminated, truncated, lane_infos, finals, array_infos = (
+                self.vector.step_lanes(self._actions)
             )
             self._actions = None
             infos: list[dict] = [{} for _ in range(self.num_envs)]
+            array_lanes, array_values = array_infos
+            if len(array_lanes):
+                # SB3 wants one dict per environment: built from the array path's columns.
+                keys = list(array_values)
+                columns = zip(*(array_values[key].tolist() for key in keys), strict=True)
+                for i, row in zip(array_lanes.tolist(), columns, strict=True):
+                    infos[i] = dict(zip(keys, row, strict=True))
             for i, info in lane_infos:
                 infos[i] = dict(info)
             for i, final_observation, final_info in finals:
