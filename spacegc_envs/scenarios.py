@@ -412,10 +412,12 @@ COMET_67P = Scenario(
     crash_radius_m=None,
     escape_radius_m=50e3,
     length_unit_m=1e3,
-    reference_time_of_flight_s=15.857123 * 3600.0,
-    # The paper's local optimum, reproduced by spacegc_envs.expert (0.997805). A better extremal,
-    # 0.998878, exists at this time but passes 526 m through the nucleus (expert/README.md).
-    reference_final_mass_fraction=0.997805,
+    # The best extremal found that the environment scores as converged (spacegc_envs.expert:
+    # search-families): the 0.5-revolution family at 11.40 h, whose event fires 4.77 m from the
+    # target at 0.029 m/s (beyond ~11.404 h it fires outside 5 m). The paper's local optimum,
+    # 0.997805 at 15.857123 h (paper 0.997804), is solutions/67p_paper_local.json.
+    reference_time_of_flight_s=11.40 * 3600.0,
+    reference_final_mass_fraction=0.998605,
 )
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (GTOC11, EARTH_MARS, PSYCHE, COMET_67P)}

@@ -18,6 +18,8 @@ from spacegc_envs.expert.solutions import (
 )
 from spacegc_envs.scenarios import DAY_S, YEAR_S
 
+NOMINAL_67P, NOMINAL_67P_TF_H = 0.998605, 11.40  # the 0.5-revolution family
+
 # What each stored file must reproduce (the earlier solves of docs/deviations.md; our own solves
 # where those give none).
 EXPECTED = {
@@ -25,9 +27,11 @@ EXPECTED = {
     "earth_mars": ("mass", 0.6279, 1e-4),
     "earth_mars_358d": ("mass", 0.6443, 1e-4),
     "psyche": ("mass", 0.944064, 2e-6),
-    # 67P: the better extremal (0.998878) passes through the nucleus; the nominal is the best
-    # one above ground, the paper's local optimum.
-    "67p": ("mass", 0.997805, 2e-6),
+    # 67P: the nominal is the best extremal found that the environment scores as converged (the
+    # 0.5-revolution family at a shorter tf, tests/test_expert_67p.py); at the paper's tf the
+    # paper's local optimum (1.5 revolutions) and a better extremal through the nucleus.
+    "67p": ("mass", NOMINAL_67P, 2e-6),
+    "67p_paper_local": ("mass", 0.997805, 2e-6),
     "67p_unconstrained": ("mass", 0.998878, 2e-6),
 }
 STORED = sorted(p.stem for p in SOLUTIONS_DIR.glob("*.json") if p.stem in EXPECTED)
@@ -61,8 +65,11 @@ def test_stored_solution_satisfies_the_optimality_conditions(stem):
         assert abs(z[-1, 2 * n - 1]) < 1e-8  # free final mass: l_m(tf) = 0
         assert abs(solution.final_mass_fraction - value) < tolerance
         throttle = problem.evaluate(z, solution.epsilon)["throttle"]
-        # eps = 1e-7: bang-bang to within the sampling (switch points aside).
-        assert np.mean((throttle > 1e-3) & (throttle < 1 - 1e-3)) < 0.02
+        # eps = 1e-7: bang-bang to within the sampling (switch points aside). The 67P nominal
+        # has a ~1 h stretch (3.3-4.3 h) where the switching function lingers at 1e-5..1e-4
+        # (throttle eps/S ~ 1e-3..1e-2, a nearly singular coast): hence 1e-2 there.
+        low = 1e-2 if stem == "67p" else 1e-3
+        assert np.mean((throttle > low) & (throttle < 1 - low)) < 0.02
 
 
 def test_times_of_flight_are_the_reference_ones():
@@ -70,7 +77,9 @@ def test_times_of_flight_are_the_reference_ones():
         s = load_solution(SOLUTIONS_DIR / f"{stem}.json")
         assert abs(s.time_of_flight_s / DAY_S - days) < 1e-9
     assert abs(load_solution("psyche").time_of_flight_s / 3600 - 0.822918) < 1e-9
-    assert abs(load_solution("67p").time_of_flight_s / 3600 - 15.857123) < 1e-9
+    paper_local = load_solution(SOLUTIONS_DIR / "67p_paper_local.json")
+    assert abs(paper_local.time_of_flight_s / 3600 - 15.857123) < 1e-9
+    assert abs(load_solution("67p").time_of_flight_s / 3600 - NOMINAL_67P_TF_H) < 1e-9
 
 
 def test_psyche_resolves_from_a_perturbed_start():
@@ -114,7 +123,7 @@ def test_direct_method_agrees_on_a_coarse_grid():
 def test_stored_cross_check_agrees_within_half_a_percent():
     path = SOLUTIONS_DIR / "cross_check.json"
     cross = json.loads(path.read_text())
-    for stem in ("gtoc11", "earth_mars", "psyche", "67p"):
+    for stem in ("gtoc11", "earth_mars", "psyche", "67p", "67p_paper_local"):
         assert stem in cross, stem
         for key in ("warm", "naive"):
             if key in cross[stem]:
@@ -163,7 +172,8 @@ def test_landing_nominals_stay_above_the_surface(stem):
     check = load_solution(stem).surface_check
     assert check is not None
     assert not check["passes_through_body"]
-    assert check["min_altitude_m"] > 0
+    assert check["min_altitude_approach_m"] > 0  # Psyche's end is on the surface itself
+    assert check["event_converged"]
 
 
 def test_the_unconstrained_67p_optimum_is_flagged_as_passing_through_the_body():

@@ -72,9 +72,15 @@ class DirectTranscription:
         fixed_time: bool | None = None,
         throttle: bool = False,
         phi_bound: float | None = -1.0,
+        min_altitude_m: float | None = None,
+        altitude=None,
     ) -> None:
         """``phi_bound``: |phi| <= phi_bound (None: unbounded). Default: unbounded for the
         time-optimal case, pi/2 for the mass cases (see the module docstring).
+
+        ``min_altitude_m`` (landings): the state constraint altitude >= min_altitude_m at every
+        segment boundary but the last (the target), with ``altitude(points_m) -> m`` (default:
+        the body's shipped surface model); :meth:`altitude_profile` checks it between them.
 
         ``fixed_time=True`` on the time-optimal case gives it a free throttle and a fixed tf
         (a minimum-energy stage for naive starts); by default tf is free there."""
@@ -106,6 +112,12 @@ class DirectTranscription:
         self.ta = hy.taylor_adaptive(vsys, init, tol=tolerance, compact_mode=True, pars=np.zeros(4))
         self._var_init = self.ta.state[self.n :].copy()
         self._rhs = hy.cfunc([r for _, r in system], vars=[v for v, _ in system])
+        self.min_altitude_m = None if min_altitude_m is None else float(min_altitude_m)
+        self._altitude = altitude
+        if self.min_altitude_m is not None and altitude is None:
+            from spacegc_envs.expert.surface import altitude_function
+
+            self._altitude = altitude_function(problem.scenario.name)[0]
 
     # -- layout of the decision vector ---------------------------------------------------------
     # w = [node states X_1..X_M (M x n), controls (N x k), (tf)]; node j sits at the start of
@@ -179,12 +191,20 @@ class DirectTranscription:
         return np.array(out)
 
     def _evaluate(self, w: np.ndarray):
+        """Defects (M n,), their Jacobian, and the positions (N - 1, 3) at the segment
+        boundaries 1..N-1 (propagated inside an arc, the node variables at arc starts) with
+        their Jacobian (N - 1, 3, w.size)."""
         N, n, k, M, K = self.N, self.n, self.n_controls, self.M, self.K
         nodes, controls, tf = self.unpack(w)
         angles = self._angles(w)
         h = tf / N
         defects = np.empty((M, n))
         jac = np.zeros((M * n, w.size))
+        positions = np.empty((N - 1, 3))
+        positions_jac = np.zeros((N - 1, 3, w.size))
+        for j in range(1, M):
+            positions[j * K - 1] = nodes[j, :3]
+            positions_jac[j * K - 1, :, (j - 1) * n : (j - 1) * n + 3] = np.eye(3)
         for j in range(M):
             x = nodes[j]
             d_node = np.eye(n)
@@ -198,6 +218,14 @@ class DirectTranscription:
                 d_controls.append(self._control_jacobian(b, angles[i]))
                 if self.free_tf:
                     d_tf = a @ d_tf + self._rhs(x, pars=controls[i]).ravel() / N
+                if i < (j + 1) * K - 1:  # a boundary inside the arc
+                    positions[i] = x[:3]
+                    if j > 0:
+                        positions_jac[i, :, (j - 1) * n : j * n] = d_node[:3]
+                    for i2, d in zip(range(j * K, i + 1), d_controls, strict=True):
+                        positions_jac[i, :, M * n + i2 * k : M * n + (i2 + 1) * k] = d[:3]
+                    if self.free_tf:
+                        positions_jac[i, :, -1] = d_tf[:3]
             defects[j] = x - nodes[j + 1]
             rows = slice(j * n, (j + 1) * n)
             if j > 0:
@@ -207,7 +235,47 @@ class DirectTranscription:
                 jac[rows, M * n + i * k : M * n + (i + 1) * k] = d
             if self.free_tf:
                 jac[rows, -1] = d_tf
-        return defects.ravel(), jac
+        return defects.ravel(), jac, positions, positions_jac
+
+    def _altitude_and_gradient(self, positions: np.ndarray, step_m: float = 1e-2):
+        """Altitudes (m) at non-dimensional positions (P, 3) and their gradients (P, 3) in the
+        non-dimensional position (central differences, ``step_m``)."""
+        length = self.problem.scenario.units.length_m
+        points = positions * length
+        offsets = np.vstack([np.eye(3), -np.eye(3)]) * step_m
+        stencil = (points[:, None, :] + offsets[None]).reshape(-1, 3)
+        values = np.asarray(self._altitude(np.vstack([points, stencil])), float).ravel()
+        base, around = values[: len(points)], values[len(points) :].reshape(-1, 6)
+        gradient = (around[:, :3] - around[:, 3:]) / (2.0 * step_m) * length
+        return base, gradient
+
+    def altitude_profile(self, w_or_result, fine: int = 50) -> tuple[np.ndarray, np.ndarray]:
+        """Times and altitudes (m) along the transcription, ``fine`` samples per segment
+        (the check between the constrained boundaries)."""
+        if isinstance(w_or_result, DirectResult):
+            nodes, controls, tf = w_or_result.nodes, w_or_result.controls, w_or_result.tf
+        else:
+            _, controls, tf = self.unpack(w_or_result)
+            nodes = self.trajectory(w_or_result)
+        n, ta, h = self.n, self.ta, tf / self.N
+        times, states = [], []
+        for i in range(self.N):
+            ta.time = 0.0
+            ta.state[:n] = nodes[i]
+            ta.state[n:] = self._var_init
+            ta.pars[:] = controls[i]
+            grid = np.linspace(0.0, h, fine + 1)[: fine if i < self.N - 1 else fine + 1]
+            states.append(ta.propagate_grid(grid)[-1][:, :n])
+            times.append(i * h + grid)
+        z = np.vstack(states)
+        altitude = (
+            self._altitude
+            or __import__(
+                "spacegc_envs.expert.surface", fromlist=["altitude_function"]
+            ).altitude_function(self.problem.scenario.name)[0]
+        )
+        length = self.problem.scenario.units.length_m
+        return np.concatenate(times), np.asarray(altitude(z[:, :3] * length), float).ravel()
 
     # -- the optimisation ---------------------------------------------------------------------
     def solve(
@@ -287,6 +355,28 @@ class DirectTranscription:
             {"type": "eq", "fun": lambda w: defects(w)[0], "jac": lambda w: defects(w)[1]},
             {"type": "eq", "fun": terminal, "jac": terminal_jac},
         ]
+        if self.min_altitude_m is not None:
+            length = p.scenario.units.length_m
+
+            def altitude_cache(w):
+                key = w.tobytes()
+                if cache.get("altitude_key") != key:
+                    _, _, positions, positions_jac = defects(w)
+                    value, gradient = self._altitude_and_gradient(positions)
+                    cache["altitude_key"] = key
+                    cache["altitude"] = (
+                        (value - self.min_altitude_m) / length,
+                        np.einsum("pi,piw->pw", gradient, positions_jac) / length,
+                    )
+                return cache["altitude"]
+
+            constraints.append(
+                {
+                    "type": "ineq",
+                    "fun": lambda w: altitude_cache(w)[0],
+                    "jac": lambda w: altitude_cache(w)[1],
+                }
+            )
         result = minimize(
             objective,
             w0,
@@ -301,6 +391,10 @@ class DirectTranscription:
         max_defect = float(
             max(np.max(np.abs(defects(result.x)[0])), np.max(np.abs(terminal(result.x))))
         )
+        if self.min_altitude_m is not None:
+            # The altitude constraint's violation counts too (non-dimensional, as the defects).
+            low = float(np.min(altitude_cache(result.x)[0]))
+            max_defect = max(max_defect, -low)
         objective_value = tf_ if p.time_optimal else float(nodes_[-1, 6])
         if energy:
             objective_value = float(result.fun)

@@ -6,6 +6,10 @@ Unknowns (non-dimensional, see :mod:`spacegc_envs.expert.pontryagin`):
   target's (rendezvous; Mars' Kepler state at tf for EarthMars) and l_m(tf) = 0 (free final mass).
 * time-optimal, free tf: l(0) (6) and tf. Conditions: rendezvous and H = 0; the frame is
   autonomous, so H is constant and H(0) = 0 is the transversality condition H(tf) = 0.
+* mass-optimal, free tf (``Shooter(..., free_time=True)``; fixed targets only): l(0) (7) and tf.
+  Conditions: rendezvous, l_m(tf) = 0 and H(0) = 0 (divided by c_m, the size of H), the same
+  transversality condition. Along a family of fixed-tf extremals dJ/dtf = H (J = 1 - m_f
+  plus the eps smoothing term), so a free-tf solution is a stationary point of m_f(tf).
 
 The Jacobian of the final state-costate with respect to l(0) comes from heyoka's first-order
 variational equations (``hy.var_ode_sys``); d/dtf is the right-hand side at tf and
@@ -58,10 +62,21 @@ class Shooter:
         tolerance: float | None = None,
         initial_state: np.ndarray | None = None,
         final_target: np.ndarray | None = None,
+        free_time: bool = False,
     ) -> None:
         """``initial_state`` (n,) replaces the scenario's start and ``final_target`` (6,) the
-        target's state at tf (both non-dimensional), e.g. to re-solve from a BGOE start."""
+        target's state at tf (both non-dimensional), e.g. to re-solve from a BGOE start.
+
+        ``free_time=True`` (mass cases) makes tf an unknown with the condition H = 0; the
+        target must then be fixed in the frame (its transversality condition is H(tf) = 0)."""
         self.problem = problem
+        self.free_time = bool(free_time) or problem.time_optimal
+        if self.free_time and not problem.time_optimal:
+            if final_target is None and problem.scenario.target_motion != "fixed":
+                raise ValueError(
+                    f"free_time needs a fixed target; {problem.scenario.name} has "
+                    f"target_motion {problem.scenario.target_motion!r}"
+                )
         self.x0 = problem.x0 if initial_state is None else np.asarray(initial_state, float)
         if self.x0.shape != (problem.n,):
             raise ValueError(f"initial_state must have shape ({problem.n},), got {self.x0.shape}")
@@ -107,14 +122,14 @@ class Shooter:
         """Boundary conditions and their Jacobian in the scaled unknowns."""
         n, p = self.n, self.problem
         lam0 = unknowns[:n] * self.scale
-        if p.time_optimal:
+        if self.free_time:
             tf = float(unknowns[n])
         out = self.propagate(lam0, tf, epsilon)
-        size = n if not p.time_optimal else n + 1
+        size = n if not self.free_time else n + 1
         if out is None:
             return np.full(size, 1e3), np.eye(size)
         z, jac = out
-        residual = np.empty(n if not p.time_optimal else 7)
+        residual = np.empty(size)
         target = p.target_state(tf) if self.final_target is None else self.final_target
         residual[:6] = z[:6] - target
         jacobian = np.zeros((residual.size, size))
@@ -129,6 +144,16 @@ class Shooter:
         else:
             residual[6] = z[13]
             jacobian[6, :n] = jac[13] * self.scale
+            if self.free_time:
+                # d z(tf)/dtf = the right-hand side at tf (fixed target); H(0) depends on l(0)
+                # only, with dH/dl = the state equations (the envelope theorem) at t = 0.
+                rhs_f = p.evaluate(z, epsilon)["rhs"]
+                jacobian[:6, n] = rhs_f[:6]
+                jacobian[6, n] = rhs_f[13]
+                start = p.evaluate(np.concatenate([self.x0, lam0]), epsilon)
+                c_m = p.constants.mass_flow
+                residual[7] = float(start["hamiltonian"]) / c_m
+                jacobian[7, :n] = start["rhs"][:n] * self.scale / c_m
         return residual, jacobian
 
     # -- solving -----------------------------------------------------------------------------
@@ -150,7 +175,7 @@ class Shooter:
         )
         u = sol.x
         res, _ = self.residual(u, epsilon, tf)
-        if not self.problem.time_optimal:
+        if not self.free_time:
             final_tf = float(tf)
         else:
             final_tf = float(u[self.n])
@@ -212,7 +237,10 @@ class Shooter:
         while current.epsilon > epsilon_final * (1 + 1e-12):
             eps = max(current.epsilon * step, epsilon_final)
             # The switching sharpens as eps falls: the integration floor of the residual rises a little.
-            trial = self.solve(current.costates0 / self.scale, eps, current.tf, tol=1e-9, maxfev=60)
+            guess = current.costates0 / self.scale
+            if self.free_time:
+                guess = np.append(guess, current.tf)
+            trial = self.solve(guess, eps, current.tf, tol=1e-9, maxfev=60)
             if trial.success:
                 current = trial
                 history.append((eps, trial.final_mass))

@@ -2,8 +2,11 @@
 
 For each scenario: random starts of the indirect shooting (at eps0 for the mass cases), the
 eps homotopy of every distinct extremal found down to eps = 1e-7, the best kept as the nominal
-(``solutions/<name>.json``), others kept where they are worth comparing (67P: the paper's local
-optimum). Then the direct transcription (:mod:`spacegc_envs.expert.direct`) re-optimises each
+(``solutions/<name>.json``), others kept where they are worth comparing. 67P is solved at the
+paper's tf (15.857123 h): its best extremal above ground there is the paper's local optimum
+(``67p_paper_local.json``), the better one passes through the nucleus (``67p_unconstrained.json``);
+the nominal ``67p.json`` is the 0.5-revolution family at a shorter tf, found by
+``spacegc-envs search-families`` (:mod:`spacegc_envs.expert.search`). Then the direct transcription (:mod:`spacegc_envs.expert.direct`) re-optimises each
 nominal and the surface check runs on the landings; both are written into the file and into
 ``solutions/cross_check.json``. Minutes on one core (67P is the slow one).
 """
@@ -29,7 +32,8 @@ SETTINGS = {
     "gtoc11": {"starts": 60, "epsilon0": 0.0, "seed": 1, "tf_range": (20.0, 40.0)},
     "earth_mars": {"starts": 30, "epsilon0": 0.1, "seed": 1},
     "psyche": {"starts": 30, "epsilon0": 0.1, "seed": 1},
-    "67p": {"starts": 40, "epsilon0": 0.1, "seed": 1},
+    # 67P at the paper's tf, not the reference's (the nominal comes from the family search).
+    "67p": {"starts": 40, "epsilon0": 0.1, "seed": 1, "tf_h": 15.857123},
 }
 EPSILON_FINAL = 1e-7
 DIRECT_SEGMENTS = {"gtoc11": 60, "earth_mars": 40, "psyche": 40, "67p": 60}
@@ -46,6 +50,8 @@ def solve_indirect(name: str, verbose: bool = True) -> list[Solution]:
     shooter = Shooter(problem)
     scenario = problem.scenario
     tf = scenario.reference_time_of_flight_s / scenario.units.time_s
+    if "tf_h" in settings:
+        tf = settings["tf_h"] * 3600.0 / scenario.units.time_s
     start = time.perf_counter()
     found = multistart(
         shooter,
@@ -196,23 +202,29 @@ def _landing_files(name: str, solutions: list[Solution]) -> dict[str, Solution]:
     """The nominal of a landing is the best extremal that stays above the surface.
 
     The problem has no altitude constraint (point-mass gravity; the shape is only the event), so
-    its best extremal may pass through the body: 67P's 0.998878 goes ~0.6 km inside the nucleus
-    (measured on the shipped model and on the mesh). Such a solution is kept, labelled, as
-    ``<name>_unconstrained`` (never used for datasets); the nominal is the best one above ground
-    (for 67P the paper's local optimum, 0.997805, which suggests that the paper chose it so too).
+    its best extremal may pass through the body: 67P's 0.998878 at 15.857123 h goes 661 m inside
+    the nucleus (shipped model). Such a solution is kept, labelled, as ``<name>_unconstrained``
+    (never used for datasets); the best one above ground is the nominal (Psyche) or, for 67P,
+    the paper's local optimum 0.997805 (``67p_paper_local``): 67P's nominal is the search's
+    (module docstring).
     """
     from spacegc_envs.expert.surface import surface_check
 
+    nominal = "67p_paper_local" if name == "67p" else name
     files: dict[str, Solution] = {}
     for solution in solutions:  # best first
         solution.surface_check = surface_check(solution)
         if solution.surface_check["passes_through_body"]:
-            if f"{name}_unconstrained" not in files and name not in files:
+            if f"{name}_unconstrained" not in files and nominal not in files:
                 solution.label = "best unconstrained extremal: passes through the body"
                 files[f"{name}_unconstrained"] = solution
-        elif name not in files:
-            solution.label = "nominal (best extremal found that stays above the surface)"
-            files[name] = solution
+        elif nominal not in files:
+            solution.label = (
+                "the paper's local optimum (1.5 revolutions in the body frame), tf = 15.857123 h"
+                if name == "67p"
+                else "nominal (best extremal found that stays above the surface)"
+            )
+            files[nominal] = solution
     return files
 
 
