@@ -91,7 +91,7 @@ def build_config(args: argparse.Namespace, steps_per_episode: int, mass_optimal:
             rollout_fragment_length="auto",
             batch_mode="complete_episodes" if args.reward == "n+d" else "truncate_episodes",
         )
-        .learners(num_learners=0)
+        .learners(num_learners=args.num_learners)
         .rl_module(
             rl_module_spec=RLModuleSpec(
                 module_class=GCNetPPOTorchRLModule,
@@ -247,6 +247,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         type=int,
         default=4,
         help="lanes of each env runner's batch integrator",
+    )
+    parser.add_argument(
+        "--num-learners",
+        type=int,
+        default=0,
+        help="remote data-parallel learners (0: learn in the driver process; see docs/scaling.md)",
     )
     parser.add_argument(
         "--address",

@@ -49,7 +49,12 @@ def test_two_env_runners_fly_the_modules_network_and_save_it(ray_local, tmp_path
         network = module.network
         assert network == GCNet.for_rl(network.n_inputs, network.n_outputs)
         assert weights.shape == (network.n_parameters,)
-        # Training moved the weights away from the initial ones ...
+        # The module handed back is the learner's (after its last update) ...
+        learned = algorithm.learner_group.foreach_learner(
+            lambda learner: learner.module["default_policy"].gcnet_parameters()
+        )
+        np.testing.assert_array_equal(next(iter(learned)).get(), weights)
+        # ... training moved its weights away from the initial ones ...
         assert not np.array_equal(weights, network.initial_parameters(3))
         # ... and every env runner's environments (and its module) carry the learner's weights.
         per_runner = algorithm.env_runner_group.foreach_env_runner(

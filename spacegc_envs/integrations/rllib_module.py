@@ -203,6 +203,24 @@ def _build() -> None:
             return batch[Columns.OBS].to(torch.float64)
 
         # -- RLModule -----------------------------------------------------------------------------
+        # RLlib's own get_state / set_state go through convert_to_numpy (whose reduce_type
+        # casts float64 to float32) and convert_to_torch_tensor (which casts to float32 again):
+        # the env runners' modules, and so their environments, would fly the learner's weights
+        # rounded to float32 (~1e-8 off). These two keep float64 from end to end.
+        def get_state(self, components=None, *, not_components=None, **kwargs) -> dict:
+            return {
+                key: value.detach().cpu().numpy().copy() for key, value in self.state_dict().items()
+            }
+
+        def set_state(self, state: dict[str, Any]) -> None:
+            tensors = {
+                key: value if torch.is_tensor(value) else torch.as_tensor(np.asarray(value))
+                for key, value in state.items()
+            }
+            missing, _ = self.load_state_dict(tensors, strict=False)
+            if self.inference_only and missing:
+                raise ValueError(f"the state lacks {list(missing)} (another architecture?)")
+
         def _forward(self, batch: dict[str, Any], **kwargs: Any) -> dict[str, Any]:
             mean = self.pi(self._observations(batch))
             log_std = self.log_std.expand_as(mean)
