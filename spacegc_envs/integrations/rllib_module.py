@@ -1,17 +1,26 @@
-"""Ray RLlib (new API stack) pieces for training a G&CNET: an RLModule and an env runner.
+"""Ray RLlib (new API stack) pieces for a G&CNET: an RLModule, an env runner, an env creator.
 
-Use (Ray RLlib and torch are imported by this module: install ``spacegc-envs[rllib]``)::
+Use (needs ``spacegc-envs[rllib]``; importing this module does not, the two classes are built on
+first access)::
 
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
-    from spacegc_envs.integrations.rllib_module import GCNetEnvRunner, GCNetPPOTorchRLModule
+    from spacegc_envs.integrations.rllib_module import (
+        ENV_NAME, GCNetEnvRunner, GCNetPPOTorchRLModule, register_spacegc_env)
 
+    register_spacegc_env()
     config = (
         PPOConfig()
-        .environment("SpaceGC/Psyche-v0", env_config={"control_mode": "integrated"})
+        .environment(ENV_NAME, env_config={"env_id": "SpaceGC/Psyche-v0",
+                                           "control_mode": "integrated"})
         .env_runners(env_runner_cls=GCNetEnvRunner, gym_env_vectorize_mode="vector_entry_point")
         .rl_module(rl_module_spec=RLModuleSpec(module_class=GCNetPPOTorchRLModule))
     )
+
+``baselines/ppo_rllib.py`` is the whole recipe. :func:`make_spacegc_env` (the env creator) builds
+an env runner's batched vector env with the lane wrappers its ``env_config`` asks for (the IC
+preset, the N + D recorder, a reward scale); it and :func:`n_plus_d_on_sample_end` live here, in
+the installed package, because env runners on other nodes import them by name.
 
 :class:`GCNetPPOTorchRLModule` is PPO's actor-critic with the paper's actor: the action mean is
 the G&CNET's own torch module (:meth:`GCNet.torch_module`, 3 x 32 softplus, tanh output, float64),
@@ -25,7 +34,9 @@ recompilation) whenever its module's weights change: after every ``set_state`` (
 weight broadcast before each sampling round, and any pull from a state server) and when its module
 or environments are (re)built. The environments therefore integrate exactly the network whose
 mean the module computes, and only the exploration perturbation is held over each step. In
-zero-order-hold mode it behaves as RLlib's own.
+zero-order-hold mode it behaves as RLlib's own. The module's ``get_state`` / ``set_state`` keep
+float64 (RLlib's defaults cast the broadcast weights to float32), so the weights flown are the
+learner's bit for bit.
 """
 
 from __future__ import annotations
