@@ -43,7 +43,7 @@ HOUR_S = 3600.0
 # Each family: the stored extremal it starts from and the tf range (h) it is followed over.
 FAMILIES = {
     "0.5rev": {"seed": "67p_unconstrained.json", "tf_h": (10.0, 16.5)},
-    "1.5rev": {"seed": "67p_paper_local.json", "tf_h": (14.9, 16.9)},
+    "1.5rev": {"seed": "67p_paper_local.json", "tf_h": (14.9, 16.9)},  # stalls at 16.28 h
 }
 
 
@@ -284,7 +284,7 @@ def plot_families(families: dict[str, dict], path: Path = DOCS_PLOT, references=
     ax.set_ylabel("m_f / m0")
     ax.set_title("67P: mass-optimal extremal families (eps = 1e-7), shipped surface model")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="center right")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
