@@ -251,8 +251,8 @@ A 100 kg lander with a 10.5 mN, 100 s engine descends from about 6 km above the 
 on its surface, in the body-fixed frame rotating at 1.367705706e-4 rad/s (Izzo et al. 2025). The
 episode ends on the surface: the level set, through the target, of a smooth model fitted to the
 Rosetta-based shape (``meshes/README.md``). Converged within 5 m and 0.05 m/s of the target. The
-paper's local optimum: m_f/m0 = 0.997804 at 15.857123 h (ours: 0.997805); a better extremal,
-0.998878, passes through the nucleus.
+reference optimum: m_f/m0 = 0.998605 at 11.40 h (the best extremal found that lands within the
+radii); the paper's local optimum: 0.997804 at 15.857123 h (ours: 0.997805).
 """,
         frame="body-fixed rotating",
         length="L = 1 km",
