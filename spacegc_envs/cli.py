@@ -34,6 +34,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "validate result records and render the ranked leaderboard",
     ),
     "generate": ("spacegc_envs.expert.generate_cli", "generate optimal examples (BGOE) for BC"),
+    "search-families": (
+        "spacegc_envs.expert.search",
+        "follow 67P's extremal families in tf and check their landings",
+    ),
     "compile": (
         "spacegc_envs.envs.compile_cli",
         "build integrators ahead of time, into heyoka's disk cache",
