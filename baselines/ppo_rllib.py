@@ -61,6 +61,7 @@ def build_config(args: argparse.Namespace, steps_per_episode: int, mass_optimal:
         GCNetEnvRunner,
         GCNetPPOTorchRLModule,
         n_plus_d_on_sample_end,
+        scale_rewards_on_sample_end,
     )
 
     reward_scale = args.reward_scale
@@ -117,8 +118,9 @@ def build_config(args: argparse.Namespace, steps_per_episode: int, mass_optimal:
         .debugging(seed=args.seed, log_level="ERROR")
         .reporting(metrics_num_episodes_for_smoothing=100)
     )
-    if args.reward == "n+d":
-        config = config.callbacks(on_sample_end=n_plus_d_on_sample_end)
+    # Both scale the rewards by env_config["reward_scale"] on the env runner.
+    on_sample_end = n_plus_d_on_sample_end if args.reward == "n+d" else scale_rewards_on_sample_end
+    config = config.callbacks(on_sample_end=on_sample_end)
     return config, batch
 
 

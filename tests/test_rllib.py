@@ -96,7 +96,7 @@ def test_two_env_runners_fly_the_modules_network_and_save_it(ray_local, tmp_path
 
 def test_n_plus_d_cuts_episodes_on_the_env_runner(ray_local, tmp_path):
     """With ``--reward n+d`` the sampled episodes end at the closest approach (N), terminated,
-    with rewards summing to r_o + r_x there (times the reward scale)."""
+    with rewards summing to r_o + r_x there, times the reward scale."""
     from spacegc_envs.integrations.rllib_module import register_spacegc_env
     from spacegc_envs.wrappers.redistribution import RECORD_KEYS
 
@@ -105,7 +105,9 @@ def test_n_plus_d_cuts_episodes_on_the_env_runner(ray_local, tmp_path):
         ["--reward", "n+d", "--num-env-runners", "0", "--num-envs-per-env-runner", "2"]
     )
     register_spacegc_env()
-    config, _ = baseline.build_config(args, steps_per_episode=8, mass_optimal=False)
+    # Psyche is mass-optimal: rewards are scaled by 1e-3 by default
+    config, _ = baseline.build_config(args, steps_per_episode=8, mass_optimal=True)
+    assert config.env_config["reward_scale"] == 1e-3
     algorithm = config.build_algo()
     try:
         episodes = algorithm.env_runner.sample(num_episodes=2)
@@ -120,4 +122,27 @@ def test_n_plus_d_cuts_episodes_on_the_env_runner(ray_local, tmp_path):
         expected = record["objective_reward"].sum() + record["terminal_reward_if_stopped"][-1]
         # N is the closest approach of the whole episode, so the last kept step is the closest
         assert record["distance_to_target_m"].argmin() == len(episode) - 1
-        assert np.sum(episode.get_rewards()) == pytest.approx(expected, rel=1e-5)
+        assert np.sum(episode.get_rewards()) == pytest.approx(1e-3 * expected, rel=1e-5)
+
+
+def test_reward_scale_applies_to_sampled_episodes():
+    from types import SimpleNamespace
+
+    from ray.rllib.env.single_agent_episode import SingleAgentEpisode
+
+    from spacegc_envs.integrations.rllib_module import scale_rewards_on_sample_end
+
+    def episode():
+        return SingleAgentEpisode(
+            observations=[np.zeros(2)] * 3,
+            actions=[np.zeros(1)] * 2,
+            rewards=[1.0, -500.0],
+            len_lookback_buffer=0,
+        )
+
+    running, finished = episode(), episode()
+    finished.to_numpy()
+    runner = SimpleNamespace(config=SimpleNamespace(env_config={"reward_scale": 1e-3}))
+    scale_rewards_on_sample_end(env_runner=runner, samples=[running, finished])
+    for sampled in (running, finished):
+        np.testing.assert_allclose(sampled.get_rewards(), [1e-3, -0.5], rtol=1e-6)

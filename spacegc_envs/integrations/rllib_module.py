@@ -19,8 +19,9 @@ first access)::
 
 ``baselines/ppo_rllib.py`` is the whole recipe. :func:`make_spacegc_env` (the env creator) builds
 an env runner's batched vector env with the lane wrappers its ``env_config`` asks for (the IC
-preset, the N + D recorder, a reward scale); it and :func:`n_plus_d_on_sample_end` live here, in
-the installed package, because env runners on other nodes import them by name.
+preset, the N + D recorder); it and the ``on_sample_end`` callbacks (:func:`n_plus_d_on_sample_end`,
+:func:`scale_rewards_on_sample_end`) live here, in the installed package, because env runners on
+other nodes import them by name.
 
 :class:`GCNetPPOTorchRLModule` is PPO's actor-critic with the paper's actor: the action mean is
 the G&CNET's own torch module (:meth:`GCNet.torch_module`, 3 x 32 softplus, tanh output, float64),
@@ -41,7 +42,6 @@ learner's bit for bit.
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 from typing import Any
@@ -50,7 +50,6 @@ import gymnasium as gym
 import numpy as np
 
 from spacegc_envs.gcnet import GCNet, flat_parameters
-from spacegc_envs.wrappers._common import SplitStepWrapper
 
 #: the name :func:`register_spacegc_env` registers :func:`make_spacegc_env` under
 ENV_NAME = "spacegc-rllib"
@@ -59,11 +58,11 @@ __all__ = [  # noqa: F822  (the two classes are built on first access)
     "ENV_NAME",
     "GCNetEnvRunner",
     "GCNetPPOTorchRLModule",
-    "ScaledReward",
     "envs_network_parameters",
     "make_spacegc_env",
     "n_plus_d_on_sample_end",
     "register_spacegc_env",
+    "scale_rewards_on_sample_end",
 ]
 
 # The classes subclass RLlib's, so they are built on first access (module __getattr__): importing
@@ -81,7 +80,9 @@ def __getattr__(name: str):
 
 # -- environments (module level: env runners on other nodes import them by name) -----------------------------------------------------------------------------
 def lane_wrappers(config: dict[str, Any]) -> list:
-    """The per-lane wrappers of ``config`` (IC preset, N + D recorder, reward scale)."""
+    """The per-lane wrappers of ``config`` (IC preset, N + D recorder). The reward scale is
+    applied on the sampled episodes instead (:func:`scale_rewards_on_sample_end`): a lane with no
+    wrapper keeps the batched vector env's array path."""
     from spacegc_envs.wrappers import RedistributionRecorder
     from spacegc_envs.wrappers.presets import get_preset, scenario_name_of_env_id
 
@@ -91,21 +92,7 @@ def lane_wrappers(config: dict[str, Any]) -> list:
         wrappers.append(preset.wrap)
     if config.get("reward", "step") == "n+d":
         wrappers.append(RedistributionRecorder)
-    scale = float(config.get("reward_scale", 1.0))
-    if scale != 1.0:
-        wrappers.append(functools.partial(ScaledReward, scale=scale))
     return wrappers
-
-
-class ScaledReward(SplitStepWrapper):
-    """Multiply the step reward by ``scale`` (a split-step wrapper, so it goes on batched lanes)."""
-
-    def __init__(self, env: gym.Env, scale: float) -> None:
-        super().__init__(env)
-        self.scale = float(scale)
-
-    def step_after(self, observation, reward, terminated, truncated, info):
-        return observation, float(reward) * self.scale, terminated, truncated, info
 
 
 def make_spacegc_env(config: dict[str, Any]):
@@ -147,6 +134,18 @@ def n_plus_d_on_sample_end(*, env_runner=None, metrics_logger=None, samples=None
         cut.is_terminated, cut.is_truncated = True, False
         kept.append(cut)
     samples[:] = kept
+
+
+def scale_rewards_on_sample_end(*, env_runner=None, metrics_logger=None, samples=None, **_: Any):
+    """``on_sample_end``: multiply the sampled episodes' rewards by ``env_config["reward_scale"]``
+    (what the learner sees; RLlib's episode-return metrics stay in the environment's units)."""
+    scale = float((env_runner.config.env_config or {}).get("reward_scale", 1.0))
+    if scale == 1.0:
+        return
+    for episode in samples:
+        if len(episode) > 0:
+            rewards = np.asarray(episode.get_rewards(), dtype=np.float64) * scale
+            episode.set_rewards(new_data=rewards.astype(np.float32))
 
 
 def register_spacegc_env() -> None:
