@@ -401,6 +401,7 @@ def data_summary(directory: Path) -> dict:
         "trajectories": trajectories,
         "samples_per_trajectory": manifest["samples"],
         "sample_times": manifest.get("sample_times", "even"),
+        "box_scale": manifest.get("box_scale", 1.0),
         "state_control_pairs": trajectories * manifest["samples"],
         "seed": manifest["seed"],
         "bundles": manifest["bundles"],
@@ -423,6 +424,7 @@ def run_case(recipe: dict, out: Path, data: Path | None, command: str, log=print
             progress=False,
             samples=int(recipe["data"].get("samples", 100)),
             jitter=bool(recipe["data"].get("jitter", False)),
+            box_scale=float(recipe["data"].get("box_scale", 1.0)),
         )
     data_wall = time.perf_counter() - start
     dataset = torch_dataset(data)

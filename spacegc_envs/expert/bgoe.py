@@ -142,6 +142,7 @@ class Generator:
         samples: int = SAMPLES,
         fast_math: bool = DEFAULT_FAST_MATH,
         jitter: bool = False,
+        box_scale: float = 1.0,
     ) -> None:
         self.solution = load_solution(solution) if isinstance(solution, str) else solution
         self.problem = self.solution.problem
@@ -156,7 +157,13 @@ class Generator:
         self.ta = self.problem.batch_integrator(
             self.batch_size, tolerance=tolerance, fast_math=fast_math
         )
-        self.box = ic_box(self.problem)
+        # box_scale > 1 keeps starts in a larger box than the environments' initial-condition
+        # errors (still optimal examples): wide perturbations fill the tube about the nominal
+        # late in the transfer, where a box-limited bundle is metres wide.
+        if not (math.isfinite(box_scale) and box_scale > 0):
+            raise ValueError(f"box_scale must be > 0, got {box_scale!r}")
+        self.box_scale = float(box_scale)
+        self.box = tuple(self.box_scale * b for b in ic_box(self.problem))
         # Landings: drop trajectories that dip below the surface before the end (the problem
         # has no altitude constraint, see expert/surface.py). None: no model installed.
         self.altitude = None
@@ -346,11 +353,15 @@ def generate(
     max_attempts_factor: int = 200,
     samples: int = SAMPLES,
     jitter: bool = False,
+    box_scale: float = 1.0,
 ) -> dict:
     """Write a BGOE dataset to ``out_dir`` (chunks + manifest); returns the manifest.
 
-    ``samples`` per trajectory; ``jitter``: random interior sample times (module doc)."""
-    generator = Generator(solution, batch_size=batch_size, samples=samples, jitter=jitter)
+    ``samples`` per trajectory; ``jitter``: random interior sample times (module doc);
+    ``box_scale``: accept starts in the initial-condition box scaled by this factor."""
+    generator = Generator(
+        solution, batch_size=batch_size, samples=samples, jitter=jitter, box_scale=box_scale
+    )
     problem = generator.problem
     name = problem.scenario.name
     bundles = DEFAULT_BUNDLES[name] if bundles is None else tuple(bundles)
@@ -415,6 +426,7 @@ def generate(
         "sample_times": "jittered" if generator.jitter else "even",
         "epsilon": generator.solution.epsilon,
         "box": {"dr": generator.box[0], "dv": generator.box[1]},
+        "box_scale": generator.box_scale,
         "nominal_time_of_flight": generator.solution.time_of_flight,
         "seed": seed,
         "bundles": bundle_reports,
