@@ -137,6 +137,18 @@ def test_vector_speed_table(capsys):
     assert all(positive_finite(c) for cells in rows.values() for c in cells[1:4])
 
 
+def test_training_step_cost_rows(capsys):
+    load_benchmark("training_step_cost.py").main(
+        ["--envs", "SpaceGC/GTOC11-v0", "--repeats", "1", "--steps", "16", "--scipy-steps", "20"]
+    )
+    rows = [line for line in capsys.readouterr().out.splitlines() if "| SpaceGC/" in line]
+    assert len(rows) == 4
+    for row in rows:
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert float(cells[2].split()[0]) > 0 and float(cells[3]) > 0
+        assert float(cells[5]) < 1e-8  # scipy's final states agree with the environment's
+
+
 def test_bgoe_speed_rates(capsys):
     load_benchmark("bgoe_speed.py").main(["earth_mars", "--count", "8", "--repeats", "1"])
     out = capsys.readouterr().out
