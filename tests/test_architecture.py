@@ -10,6 +10,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "spacegc_envs"
 # Lower number = lower layer. A module may import its own unit or any unit of a lower layer.
 LAYERS = {
     "_registration": 0,
+    "cli_arguments": 0,
     "scenarios": 0,
     "astro": 0,
     "dynamics": 1,

@@ -16,6 +16,7 @@ import time
 from dataclasses import replace
 
 from spacegc_envs.bodies.units import LENGTH_UNITS_M
+from spacegc_envs.cli_arguments import int_at_least
 
 
 def _hidden(text: str) -> tuple[int, ...]:
@@ -28,14 +29,7 @@ def _hidden(text: str) -> tuple[int, ...]:
     return sizes
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
+_positive_int = int_at_least(1, "positive integer")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -14,19 +14,13 @@ from __future__ import annotations
 import argparse
 import time
 
+from spacegc_envs.cli_arguments import int_at_least
 from spacegc_envs.scenarios import env_id_argument
 
 CONTROL_MODES = ("zoh", "integrated", "impulsive")
 
 
-def _lane_count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive lane count, got {text!r}")
-    return value
+_lane_count = int_at_least(1, "lane count")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

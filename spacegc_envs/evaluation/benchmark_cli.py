@@ -22,6 +22,7 @@ import sys
 import time
 from typing import Any
 
+from spacegc_envs.cli_arguments import int_at_least
 from spacegc_envs.scenarios import ENV_IDS, env_id_argument
 
 
@@ -29,14 +30,7 @@ def _env_argument(text: str) -> str:
     return "all" if text.strip().lower() == "all" else env_id_argument(text)
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
+_positive_int = int_at_least(1, "positive integer")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

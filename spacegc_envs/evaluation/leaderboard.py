@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from spacegc_envs.cli_arguments import int_at_least
 from spacegc_envs.evaluation.records import RecordError, atomic_write_text, load_record
 from spacegc_envs.wrappers.presets import EVALUATION_KINDS
 
@@ -376,14 +377,7 @@ def render(
 # Command line
 
 
-def _reps(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 100:
-        raise argparse.ArgumentTypeError(f"expected at least 100 resamples, got {text!r}")
-    return value
+_reps = int_at_least(100, "number of resamples")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
