@@ -2,7 +2,7 @@
 
     python baselines/ppo_rllib.py --quick          # 2 iterations, 2 env runners, in seconds
     python baselines/ppo_rllib.py --env SpaceGC/Psyche-v0 --iterations 200 \\
-        --num-env-runners 8 --num-envs-per-env-runner 4 --out runs/psyche
+        --num-env-runners 8 --num-envs-per-env-runner 16 --out runs/psyche
     RAY_ADDRESS=HEAD:6379 python baselines/ppo_rllib.py --num-env-runners 64   # a cluster
 
 RLlib's current API stack (RLModule / Learner / EnvRunner, ConnectorV2): the RLModule is
@@ -247,8 +247,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--num-envs-per-env-runner",
         type=int,
-        default=4,
-        help="lanes of each env runner's batch integrator",
+        default=16,
+        help="lanes of each env runner's batch integrator (more lanes amortise RLlib's per-step "
+        "overhead: docs/scaling.md)",
     )
     parser.add_argument(
         "--num-learners",
