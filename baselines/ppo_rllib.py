@@ -1,9 +1,9 @@
 """PPO (Ray RLlib) on a SpaceGC environment, the G&CNET actor sampled on env runners at scale.
 
-    python baselines/ppo_rllib.py --quick          # 2 iterations, 2 env runners, in seconds
+    python baselines/ppo_rllib.py --quick   # 2 iterations, 2 env runners: ~1 s (+ ~20 s Ray start)
     python baselines/ppo_rllib.py --env SpaceGC/Psyche-v0 --iterations 200 \\
         --num-env-runners 8 --num-envs-per-env-runner 16 --out runs/psyche
-    RAY_ADDRESS=HEAD:6379 python baselines/ppo_rllib.py --num-env-runners 64   # a cluster
+    RAY_ADDRESS=HEAD:6379 python baselines/ppo_rllib.py --num-env-runners 40 --num-learners 4
 
 RLlib's current API stack (RLModule / Learner / EnvRunner, ConnectorV2): the RLModule is
 :class:`spacegc_envs.integrations.rllib_module.GCNetPPOTorchRLModule`, whose action mean is the
@@ -14,8 +14,9 @@ log-std (initial std 0.1) and a separate 64 x 64 tanh critic. Each env runner
 the cluster) steps ``--num-envs-per-env-runner`` lanes of one heyoka batch integrator (the ids'
 batched vector env) and, in integrated mode (the default), loads its module's weights into them
 whenever the learner's weights reach it (its ``set_state``, before every sampling round), without
-recompiling: the environments fly exactly the network whose mean the module computes, with only
-the exploration perturbation held over each step. ``--control-mode zoh`` samples the usual
+recompiling: the environments fly exactly the network whose mean the module computes (float64, bit
+for bit), with only the exploration perturbation held over each step. docs/scaling.md has the
+costs and a throughput model against env runners and nodes, and the cluster set-up. ``--control-mode zoh`` samples the usual
 zero-order hold instead. Sampled actions are clipped to the action box on the way to the
 environments (the stored action and its log-probability stay unclipped, as in SB3).
 
