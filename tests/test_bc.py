@@ -101,7 +101,9 @@ def test_quick_run_writes_a_network_and_its_card(bc, tmp_path, capsys):
     assert card["command"].startswith("python baselines/bc.py --quick")
     assert card["recipe"]["training"]["epochs"] == bc.QUICK["epochs"]
     assert card["training"]["samples_seen"] == card["training"]["training_samples"] * 20
-    assert card["data"]["trajectories"] == 7 * bc.QUICK["count"]
+    assert (
+        card["data"]["trajectories"] == len(card["recipe"]["data"]["bundles"]) * bc.QUICK["count"]
+    )
     nominal = card["nominal"]
     assert nominal["control_mode"] == "integrated" and nominal["outcome"]
     for key in ("time_of_flight_s", "position_error_m", "velocity_error_m_s", "residual_percent"):
