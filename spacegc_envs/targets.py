@@ -110,21 +110,17 @@ class KeplerTarget:
             active &= ~(np.abs(step) < 1e-15)
             if not active.any():
                 break
-        a, b = self.semi_major_axis, self._b
-        cos_e, sin_e = np.cos(big_e), np.sin(big_e)
-        edot = self.mean_motion / (1.0 - e * cos_e)
-        along_p, along_q = a * (cos_e - e), b * sin_e
-        speed_p, speed_q = -a * sin_e * edot, b * cos_e * edot
-        p, q = self._p, self._q
-        position = [along_p * p[k] + along_q * q[k] for k in range(3)]
-        velocity = [speed_p * p[k] + speed_q * q[k] for k in range(3)]
-        return _errors_many(states, position, velocity)
+        return _errors_many(states, *self._state_of_anomaly(np.cos(big_e), np.sin(big_e)))
 
     def _perifocal_state(self, t: float) -> tuple[list[float], list[float]]:
         # Scalar arithmetic: this runs at every environment step, for the info's errors.
         big_e = self._eccentric_anomaly(t)
+        return self._state_of_anomaly(math.cos(big_e), math.sin(big_e))
+
+    def _state_of_anomaly(self, cos_e, sin_e) -> tuple[list, list]:
+        """Position and velocity components at an eccentric anomaly, from its cosine and sine
+        (floats, or arrays of many: the same arithmetic either way)."""
         a, e, b = self.semi_major_axis, self.eccentricity, self._b
-        cos_e, sin_e = math.cos(big_e), math.sin(big_e)
         edot = self.mean_motion / (1.0 - e * cos_e)
         along_p, along_q = a * (cos_e - e), b * sin_e
         speed_p, speed_q = -a * sin_e * edot, b * cos_e * edot
