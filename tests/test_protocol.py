@@ -146,3 +146,39 @@ def test_the_ray_backend_gives_the_process_backends_episodes():
         ray.shutdown()
     assert by_ray.backend == "ray"
     assert [r.as_dict() for r in by_ray.results] == [r.as_dict() for r in by_process.results]
+
+
+BAD_BENCHMARK_INPUTS = {
+    "unknown policy prefix": ["--policy", "pkl:net.pkl"],
+    "missing file": ["--policy", "gcnet:/nonexistent/net.npz"],
+    "malformed file": ["--policy", "gcnet:{malformed}"],
+    "network of the wrong size": ["--policy", "gcnet:{wrong_size}", "--env", "gtoc11"],
+    "unknown environment": ["--policy", "zemzev", "--env", "mercury"],
+    "unknown split": ["--policy", "zemzev", "--split", "train"],
+    "no samples": ["--policy", "zemzev", "--samples", "0"],
+    "unknown module": ["--policy", "module:no_such_module:policy"],
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_BENCHMARK_INPUTS))
+def test_bad_benchmark_input_gets_one_line_and_status_2(case, tmp_path, capsys):
+    from spacegc_envs.cli import main
+
+    malformed = tmp_path / "malformed.npz"
+    malformed.write_text("not a network")
+    wrong_size, _, _ = _network_file(tmp_path, 7, 4, 1.0)  # Psyche's shape, flown on GTOC11
+    arguments = [
+        a.format(malformed=malformed, wrong_size=wrong_size) for a in BAD_BENCHMARK_INPUTS[case]
+    ]
+    if "--env" not in arguments:
+        arguments += ["--env", "psyche"]
+    output = tmp_path / "record.json"
+    try:
+        status = main(["benchmark", *arguments, "--output", str(output), "--quiet"])
+    except SystemExit as exit_:  # argparse's own usage errors (usage line, then the error)
+        status = exit_.code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 2
+    assert len(err) >= 1 and err[-1].startswith("spacegc-envs benchmark: error:"), err
+    assert "Traceback" not in "\n".join(err)
+    assert not output.exists()
