@@ -54,6 +54,12 @@ _INTEGRATOR_TEMPLATES: dict = {}
 _MAX_TEMPLATES = 64
 
 
+def _code(outcome) -> int:
+    """heyoka's outcome as an int (``.value`` of its enum; a batch lane already gives an int).
+    ``int()`` on the enum costs ten times as much, at every step."""
+    return outcome if isinstance(outcome, int) else outcome.value
+
+
 def _shipped_network(method: str, scenario: str, network_parameters) -> tuple[GCNet, np.ndarray]:
     """``network="bc"`` (or another method): the G&CNET shipped for ``scenario``."""
     if network_parameters is not None:
@@ -196,6 +202,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         self._step_limit = s.step_limit
         self._time_reward_scale = u.time_s / s.objective_time_scale_s
         self._exhaust_velocity_m_s = s.exhaust_velocity_m_s if s.has_mass else math.inf
+        self._info_scales = (u.time_s, u.length_m, u.velocity_m_s, u.mass_kg, s.mass_kg)
         self._needs_reset = True
         self._steps = 0
         self._trajectory: list[np.ndarray] = []
@@ -241,7 +248,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         integrator = self._integrator
         # A batched vector env's lane has no continuous output: its path is kept per step only.
         if self.render_mode is None or not getattr(integrator, "continuous_output", True):
-            return int(integrator.propagate_until(t, max_steps=self._taylor_step_limit)[0])
+            return _code(integrator.propagate_until(t, max_steps=self._taylor_step_limit)[0])
         t0 = integrator.time
         result = integrator.propagate_until(t, max_steps=self._taylor_step_limit, c_output=True)
         if result[4] is not None and integrator.time > t0:
@@ -249,7 +256,7 @@ class SpacecraftGuidanceEnv(gym.Env):
             count = min(8 * max(int(result[3]), 1), 512)
             times = np.linspace(t0, integrator.time, count + 1)[1:-1]
             self._trajectory.extend(result[4](times))
-        return int(result[0])
+        return _code(result[0])
 
     # The three parts of a step, so that the batched vector environment can integrate many
     # environments' first part in one SIMD integrator (envs/batched_vector_env.py).
@@ -462,15 +469,16 @@ class SpacecraftGuidanceEnv(gym.Env):
     def _step_info(self, t: float) -> dict[str, Any]:
         """The ``info`` of every step (:data:`STEP_INFO_KEYS`): enough to score an episode that
         something outside the environment truncates (``TimeLimit``, a training loop)."""
-        u, state = self.units, self._state.tolist()
+        time_s, length_m, velocity_m_s, mass_kg, scenario_mass_kg = self._info_scales
+        state = self._state.tolist()
         e_r, e_v = self._target.errors(state, t)
-        mass_fraction = state[6] if self._fuel_optimal else 1.0
+        mass = (state[6] if self._fuel_optimal else 1.0) * mass_kg
         return {
-            "time_of_flight_s": t * u.time_s,
-            "position_error_m": e_r * u.length_m,
-            "velocity_error_m_s": e_v * u.velocity_m_s,
-            "mass_kg": mass_fraction * u.mass_kg,
-            "final_mass_fraction": mass_fraction * u.mass_kg / self.scenario.mass_kg,
+            "time_of_flight_s": t * time_s,
+            "position_error_m": e_r * length_m,
+            "velocity_error_m_s": e_v * velocity_m_s,
+            "mass_kg": mass,
+            "final_mass_fraction": mass / scenario_mass_kg,
         }
 
     def _final_info(self, outcome: str, t: float) -> dict[str, Any]:
