@@ -47,6 +47,16 @@ FAMILIES = {
 }
 
 
+def _extrapolated_guess(points: list, tf: float):
+    """The costate guess at ``tf``: linear extrapolation from the last two converged points (the
+    last point's costates when there is only one)."""
+    guess = points[-1][1]
+    if len(points) >= 2:
+        (t1, g1, _), (t2, g2, _) = points[-2], points[-1]
+        guess = g2 + (g2 - g1) * (tf - t2) / (t2 - t1)
+    return guess
+
+
 def continue_family(
     shooter,
     costates0: np.ndarray,
@@ -79,10 +89,7 @@ def continue_family(
         tf = points[-1][0] + direction * step
         if direction * (tf - tf_stop) > 0:
             tf = tf_stop
-        guess = points[-1][1]
-        if len(points) >= 2:
-            (t1, g1, _), (t2, g2, _) = points[-2], points[-1]
-            guess = g2 + (g2 - g1) * (tf - t2) / (t2 - t1)
+        guess = _extrapolated_guess(points, tf)
         result = shooter.solve(guess, epsilon, float(tf), tol=1e-9, maxfev=60)
         if result.success:
             points.append((float(tf), result.costates0 / shooter.scale, result))
@@ -97,10 +104,7 @@ def continue_family(
                     tf = points[-1][0] + direction * bridge_step
                     if direction * (tf - tf_stop) > 0:
                         tf = tf_stop
-                    guess = points[-1][1]
-                    if len(points) >= 2:
-                        (t1, g1, _), (t2, g2, _) = points[-2], points[-1]
-                        guess = g2 + (g2 - g1) * (tf - t2) / (t2 - t1)
+                    guess = _extrapolated_guess(points, tf)
                     smooth = shooter.solve(guess, bridge_epsilon, float(tf), tol=1e-9)
                     if smooth.success:
                         sharp = shooter.homotopy(smooth, epsilon)
