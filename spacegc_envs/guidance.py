@@ -88,6 +88,16 @@ class ZemZevGuidance:
         target_r, target_v = astro.rotating_to_inertial(target_r, target_v, t_arrival, self._omega)
         return 6.0 * (target_r - r_coast) / time_to_go**2 - 2.0 * (target_v - v_coast) / time_to_go
 
+    def _commands_on_grid(self, r, v, t: float, target) -> np.ndarray:
+        """:meth:`_command` for every time-to-go of the grid at once, shape (n, 3)."""
+        time_to_go = self._time_to_go_grid
+        r_coast, v_coast = astro.propagate_kepler_many(r, v, time_to_go, 1.0)
+        t_arrival = t + time_to_go
+        target_r, target_v = target.states_at_many(t_arrival)
+        target_r, target_v = astro.rotating_to_inertial(target_r, target_v, t_arrival, self._omega)
+        tgo = time_to_go[:, None]
+        return 6.0 * (target_r - r_coast) / (tgo * tgo) - 2.0 * (target_v - v_coast) / tgo
+
     def __call__(self, observation: np.ndarray, time_of_flight_s: float) -> np.ndarray:
         state = np.asarray(observation, dtype=float)
         t = time_of_flight_s / self.scenario.units.time_s
@@ -98,10 +108,11 @@ class ZemZevGuidance:
         if self._fuel_optimal:
             command = self._command(r, v, t, max(t_arrival - t, self._min_time_to_go), target)
         else:
-            for time_to_go in self._time_to_go_grid:
-                command = self._command(r, v, t, time_to_go, target)
-                if np.linalg.norm(command) <= self._thrust_acceleration:
-                    break
+            commands = self._commands_on_grid(r, v, t, target)
+            feasible = np.flatnonzero(
+                np.einsum("ij,ij->i", commands, commands) <= self._thrust_acceleration**2
+            )
+            command = commands[feasible[0] if feasible.size else -1]
         # Back to the frame the action is expressed in: a pure rotation for accelerations.
         angle = -self._omega * t
         c, s = math.cos(angle), math.sin(angle)

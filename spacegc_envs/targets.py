@@ -25,6 +25,11 @@ class FixedTarget:
     def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         return self.position, self.velocity
 
+    def states_at_many(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities at the times ``t`` (n,), each of shape (n, 3)."""
+        n = np.size(t)
+        return np.tile(self.position, (n, 1)), np.tile(self.velocity, (n, 1))
+
     def errors(self, state, t: float) -> tuple[float, float]:
         """``(|r - r_T|, |v - v_T|)`` of a state (a sequence of floats) at time ``t``."""
         return _errors(state, self._position, self._velocity)
@@ -91,11 +96,20 @@ class KeplerTarget:
         return _errors(state, *self._perifocal_state(t))
 
     def errors_many(self, states: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`errors` of many states at once, bit for bit: ``states`` (>= 6, n), ``t`` (n,).
+        """:meth:`errors` of many states at once, bit for bit: ``states`` (>= 6, n), ``t`` (n,)."""
+        return _errors_many(states, *self._state_of_anomaly(*self._anomaly_cos_sin_many(t)))
 
-        The same arithmetic as the scalar path, element by element: Newton's iteration stops per
-        state where the scalar one would, and the angle is reduced as ``math.remainder`` does
-        (``fmod`` is exact, and so is the one correction by 2 pi that follows, by Sterbenz)."""
+    def states_at_many(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`state_at` at many times ``t`` (n,), bit for bit: two arrays of shape (n, 3)."""
+        position, velocity = self._state_of_anomaly(*self._anomaly_cos_sin_many(t))
+        return np.stack(position, axis=1), np.stack(velocity, axis=1)
+
+    def _anomaly_cos_sin_many(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """cos E and sin E at many times: the scalar path's arithmetic, element by element.
+
+        Newton's iteration stops per time where the scalar one would, and the angle is reduced
+        as ``math.remainder`` does (``fmod`` is exact, and so is the one correction by 2 pi that
+        follows, by Sterbenz)."""
         e = self.eccentricity
         two_pi = 2 * math.pi
         mean = np.fmod(self.mean_anomaly_0 + self.mean_motion * np.asarray(t, dtype=float), two_pi)
@@ -110,7 +124,7 @@ class KeplerTarget:
             active &= ~(np.abs(step) < 1e-15)
             if not active.any():
                 break
-        return _errors_many(states, *self._state_of_anomaly(np.cos(big_e), np.sin(big_e)))
+        return np.cos(big_e), np.sin(big_e)
 
     def _perifocal_state(self, t: float) -> tuple[list[float], list[float]]:
         # Scalar arithmetic: this runs at every environment step, for the info's errors.

@@ -192,8 +192,41 @@ def test_kepler_zero_dt_and_many():
     assert rr.shape == (11, 3) and vv.shape == (11, 3)
     for i, dt in enumerate(dts):
         r, v = propagate_kepler(r0, v0, dt, MU)
-        np.testing.assert_array_equal(rr[i], r)
-        np.testing.assert_array_equal(vv[i], v)
+        # An ellipse with e < 0.8: heyoka's compiled propagator, equal to rounding.
+        np.testing.assert_allclose(rr[i], r, rtol=0, atol=1e-12 * np.linalg.norm(r))
+        np.testing.assert_allclose(vv[i], v, rtol=0, atol=1e-12 * np.linalg.norm(v))
+
+
+@pytest.mark.parametrize("mu", [1.0, 3.986004418e14])
+def test_kepler_many_compiled_path_matches_scalar(mu):
+    """The compiled path of propagate_kepler_many (ellipses with e < 0.8) against the scalar
+    universal-variable solver, over random states and a few revolutions either way; every
+    other orbit takes the scalar path, bit for bit."""
+    rng = np.random.default_rng(7)
+    length = 1.0 if mu == 1.0 else 7.0e6
+    compiled = scalar = 0
+    for _ in range(300):
+        r0 = rng.normal(size=3)
+        r0 *= rng.uniform(0.5, 3.0) * length / np.linalg.norm(r0)
+        speed = rng.uniform(0.05, 1.6) * np.sqrt(mu / np.linalg.norm(r0))
+        v0 = rng.normal(size=3)
+        v0 *= speed / np.linalg.norm(v0)
+        period = 2 * np.pi * np.sqrt(np.linalg.norm(r0) ** 3 / mu)
+        dts = rng.uniform(-3.0, 3.0, 12) * period
+        rr, vv = propagate_kepler_many(r0, v0, dts, mu)
+        h = np.cross(r0, v0)
+        e = np.linalg.norm(np.cross(v0, h) / mu - r0 / np.linalg.norm(r0))
+        energy = 0.5 * v0 @ v0 - mu / np.linalg.norm(r0)
+        for i, dt in enumerate(dts):
+            r, v = propagate_kepler(r0, v0, dt, mu)
+            if energy < 0 and e < 0.8:
+                assert _rel(rr[i], r) < 1e-12 and _rel(vv[i], v) < 1e-12
+                compiled += 1
+            else:
+                np.testing.assert_array_equal(rr[i], r)
+                np.testing.assert_array_equal(vv[i], v)
+                scalar += 1
+    assert compiled > 1000 and scalar > 500
 
 
 def test_earth_mars_arrival_state(inertial_ta):

@@ -36,3 +36,34 @@ def test_earth_mars_reaches_the_sphere_of_influence():
 def test_bad_gate_is_refused():
     with pytest.raises(ValueError, match="approach_gate"):
         ZemZevGuidance(PSYCHE, approach_gate=(1000.0, 1.5))
+
+
+def test_time_optimal_grid_search_picks_the_first_feasible_time_to_go():
+    """The vectorised grid search equals the definition, time-to-go by time-to-go: the shortest
+    grid t_go whose ZEM/ZEV command the engine can fly (the last one when none can)."""
+    import numpy as np
+
+    from spacegc_envs.scenarios import GTOC11
+
+    law = ZemZevGuidance(GTOC11)
+    rng = np.random.default_rng(3)
+    picked = set()
+    for _ in range(40):
+        r = rng.normal(size=3)
+        r *= rng.uniform(0.8, 3.5) / np.linalg.norm(r)
+        v = rng.normal(size=3)
+        v *= rng.uniform(0.3, 1.2) / np.sqrt(np.linalg.norm(r)) / np.linalg.norm(v)
+        t = rng.uniform(0.0, 20.0)
+        commands = law._commands_on_grid(r, v, t, law._final_target)
+        expected = len(law._time_to_go_grid) - 1
+        for i, time_to_go in enumerate(law._time_to_go_grid):
+            one = law._command(r, v, t, time_to_go, law._final_target)
+            np.testing.assert_allclose(commands[i], one, rtol=1e-9, atol=1e-12 * np.abs(one).max())
+            if np.linalg.norm(one) <= law._thrust_acceleration:
+                expected = i
+                break
+        norms = np.linalg.norm(commands, axis=1)
+        feasible = np.flatnonzero(norms <= law._thrust_acceleration)
+        assert (feasible[0] if feasible.size else len(norms) - 1) == expected
+        picked.add(expected)
+    assert len(picked) > 3  # the states exercise several grid points, not one

@@ -56,3 +56,15 @@ def test_kepler_target_refuses_non_elliptic_orbits_and_unknown_motion():
         KeplerTarget([1.0, 0.0, 0.0], [0.0, 1.5, 0.0])  # hyperbolic
     with pytest.raises(ValueError, match="unknown target motion"):
         make_target("spiral", [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+
+
+@pytest.mark.parametrize("motion", ["kepler", "fixed"])
+def test_states_at_many_equals_state_at_bit_for_bit(motion):
+    target = make_target(motion, MARS_R0, MARS_V0)
+    times = np.concatenate([np.linspace(-40.0, 40.0, 57), [0.0, 1e-9, np.pi]])
+    positions, velocities = target.states_at_many(times)
+    assert positions.shape == velocities.shape == (times.size, 3)
+    for t, r_many, v_many in zip(times, positions, velocities, strict=True):
+        r, v = target.state_at(float(t))
+        np.testing.assert_array_equal(r_many, r)
+        np.testing.assert_array_equal(v_many, v)
