@@ -103,9 +103,18 @@ def load_recipe(source: str | Path) -> dict:
             raise ValueError(f"{path}: the recipe has no [{section}] table")
     data, training = recipe["data"], recipe["training"]
     bundles = [
-        Bundle(float(b["perturbation"]), float(b["tf_factor"]), int(b["count"]))
+        Bundle(
+            float(b["perturbation"]),
+            float(b["tf_factor"]),
+            int(b["count"]),
+            float(b.get("initial_mass_fraction", 1.0)),
+        )
         for b in data["bundles"]
     ]
+    for b in data["bundles"]:
+        unknown = set(b) - {"perturbation", "tf_factor", "count", "initial_mass_fraction"}
+        if unknown:
+            raise ValueError(f"{path}: unknown bundle keys {sorted(unknown)}")
     if not bundles:
         raise ValueError(f"{path}: data.bundles is empty")
     data["bundles"] = [asdict(b) for b in bundles]
@@ -210,6 +219,38 @@ def fold_input_normalisation(
     return flat
 
 
+def input_noise(recipe: dict, n_inputs: int, std: np.ndarray) -> torch.Tensor | None:
+    """Half-widths of the training-input noise in standardised units, or None without one.
+
+    ``training.input_noise`` = ``{"position_m": dr, "velocity_m_s": dv, "fraction": f}``: a
+    fraction f of each batch sees its positions and velocities moved by errors uniform in
+    +-dr, +-dv per component (the orbit-determination wrapper's law) and keeps the expert's
+    label at the true state. The network learns the action of the state it is in from a noisy
+    estimate of it, which is what it must do under orbit-determination errors; BC on exact
+    states alone learns a function that the paper's OD errors (25 m on Psyche, where the late
+    descent's examples are metres apart) already take outside its data.
+    """
+    spec = recipe["training"].get("input_noise")
+    if not spec:
+        return None
+    scenario = get_scenario(recipe["scenario"])
+    units = scenario.units
+    dr = float(spec.get("position_m", 0.0)) / units.length_m
+    dv = float(spec.get("velocity_m_s", 0.0)) / units.velocity_m_s
+    if not (dr >= 0 and dv >= 0 and 0 < float(spec.get("fraction", 0.5)) <= 1):
+        raise ValueError(f"training.input_noise must have sizes >= 0 and 0 < fraction <= 1: {spec}")
+    half_width = np.zeros(n_inputs)
+    half_width[:3], half_width[3:6] = dr, dv
+    return torch.from_numpy(half_width / std).float()
+
+
+def perturb_inputs(inputs: torch.Tensor, half_width: torch.Tensor, fraction: float) -> torch.Tensor:
+    """``inputs`` with uniform errors of ``half_width`` on a random ``fraction`` of the rows."""
+    errors = (2.0 * torch.rand(inputs.shape) - 1.0) * half_width
+    rows = (torch.rand(inputs.shape[0], 1) < fraction).float()
+    return inputs + rows * errors
+
+
 def train(dataset, network: GCNet, recipe: dict, log=print) -> dict:
     """Train on ``dataset`` by ``recipe``; returns the folded flat parameters and a summary."""
     spec = recipe["training"]
@@ -245,6 +286,8 @@ def train(dataset, network: GCNet, recipe: dict, log=print) -> dict:
         scheduler = None
     fuel = network.n_outputs == 4
     weights = loss_weights(recipe)
+    noise = input_noise(recipe, dataset.states.shape[1], std)
+    noise_fraction = float(spec.get("input_noise", {}).get("fraction", 0.5))
     best, best_epoch, best_state = float("inf"), -1, None
     history = []
     start = time.perf_counter()
@@ -252,7 +295,10 @@ def train(dataset, network: GCNet, recipe: dict, log=print) -> dict:
         module.train()
         for batch in epoch_batches(train_indices, batch_size):
             optimizer.zero_grad()
-            loss = bc_loss(module(states[batch]), targets[batch], fuel, weights)
+            inputs = states[batch]
+            if noise is not None:
+                inputs = perturb_inputs(inputs, noise, noise_fraction)
+            loss = bc_loss(module(inputs), targets[batch], fuel, weights)
             loss.backward()
             optimizer.step()
         with torch.no_grad():

@@ -148,3 +148,30 @@ def test_jittered_bgoe_samples_lie_in_their_slots_on_the_trajectory(tmp_path):
         mean = 0.5 * (state[:, 1:, 3:6] + state[:, :-1, 3:6])
         errors[jitter] = np.abs(velocity - mean).max() / np.abs(mean).max()
     assert errors[True] < 4 * errors[False] < 0.1, errors
+
+
+def test_input_noise_moves_a_fraction_of_the_rows_within_the_orbit_determination_law(bc):
+    """training.input_noise: the half-widths in standardised units (SI / unit / std), applied to
+    about the given fraction of the rows, each component within its half-width, mass untouched."""
+    import torch
+
+    from spacegc_envs.scenarios import PSYCHE
+
+    recipe = bc.load_recipe("psyche")
+    assert bc.input_noise(recipe, 7, np.ones(7)) is None
+    recipe["training"]["input_noise"] = {"position_m": 25.0, "velocity_m_s": 1.0, "fraction": 0.5}
+    std = np.array([0.2, 0.1, 0.01, 0.2, 0.1, 0.03, 0.01])
+    half_width = bc.input_noise(recipe, 7, std).numpy()
+    units = PSYCHE.units
+    expected = np.array([25.0 / units.length_m] * 3 + [1.0 / units.velocity_m_s] * 3 + [0.0]) / std
+    np.testing.assert_allclose(half_width, expected, rtol=1e-6)
+    torch.manual_seed(0)
+    inputs = torch.zeros(20_000, 7)
+    moved = bc.perturb_inputs(inputs, torch.from_numpy(half_width).float(), 0.5)
+    changed = (moved != 0).any(dim=1).float().mean().item()
+    assert 0.47 < changed < 0.53
+    assert torch.all(moved.abs() <= torch.from_numpy(half_width).float() * (1 + 1e-6))
+    assert torch.all(moved[:, 6] == 0)
+    recipe["training"]["input_noise"]["fraction"] = 0.0
+    with pytest.raises(ValueError, match="input_noise"):
+        bc.input_noise(recipe, 7, std)

@@ -13,6 +13,7 @@ from spacegc_envs.expert.bgoe import (
     Generator,
     generate,
     load_arrays,
+    nominal_at_initial_mass,
     read_manifest,
     torch_dataset,
 )
@@ -126,6 +127,43 @@ def test_bad_bundles_are_refused():
         Bundle(0.1, 0.0, 10)
     with pytest.raises(ValueError, match="count"):
         Bundle(0.1, 1.0, 0)
+    with pytest.raises(ValueError, match="initial_mass_fraction"):
+        Bundle(0.1, 1.0, 10, initial_mass_fraction=0.1)
+
+
+def test_bundles_about_another_initial_mass_are_optimal_examples(tmp_path):
+    """A bundle with initial_mass_fraction: generated about the extremal from the nominal start
+    with that initial mass (found by continuation), so its starts carry the mass errors that the
+    initial-condition preset draws (10 % on Psyche), and each is the optimum from its start."""
+    solution = load_solution("psyche")
+    heavy = nominal_at_initial_mass(solution, 1.05, step=0.05)
+    assert heavy.initial_state[6] == pytest.approx(1.05, abs=1e-15)
+    np.testing.assert_array_equal(heavy.initial_state[:6], solution.initial_state[:6])
+    assert heavy.residual < 1e-9 and heavy.final_costates[6] == pytest.approx(0.0, abs=1e-9)
+    target = solution.problem.target_state(0.0)
+    np.testing.assert_allclose(heavy.final_state[:6], target, atol=1e-8)
+    # A heavier start lands heavier but spends more propellant (thrust / mass is lower).
+    assert heavy.final_state[6] > solution.final_state[6]
+    assert 1.05 - heavy.final_state[6] > 1.0 - solution.final_state[6]
+
+    generator = Generator("psyche").about(heavy)
+    bundle = Bundle(5e-5, 1.0, 12, initial_mass_fraction=1.05)
+    parts = [arrays for arrays, _ in generator.bundle(bundle, np.random.default_rng(3))]
+    arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    assert len(arrays["state"]) == 12
+    np.testing.assert_allclose(arrays["initial_state"][:, 6], 1.05, atol=2e-3)
+    assert np.all(arrays["hamiltonian_spread"] < 1e-9)
+    shooter = Shooter(solution.problem, initial_state=arrays["initial_state"][0])
+    result = shooter.solve(
+        heavy.initial_costates / shooter.scale,
+        solution.epsilon,
+        float(arrays["time_of_flight"][0]),
+        tol=1e-9,
+    )
+    assert result.success
+    np.testing.assert_allclose(result.final[7:], arrays["final_costates"][0], rtol=1e-4, atol=1e-9)
+    with pytest.raises(ValueError, match="no mass"):
+        nominal_at_initial_mass(load_solution("gtoc11"), 1.05)
 
 
 def test_cli_quick(tmp_path, capsys):

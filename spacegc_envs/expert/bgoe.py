@@ -40,6 +40,7 @@ allow_pickle=False)``):
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 from collections.abc import Iterator
@@ -51,7 +52,8 @@ import numpy as np
 
 from spacegc_envs.dynamics import STATE_NAMES
 from spacegc_envs.expert.pontryagin import Problem
-from spacegc_envs.expert.solutions import Solution, load_solution
+from spacegc_envs.expert.shooting import Shooter
+from spacegc_envs.expert.solutions import Solution, from_shooting, load_solution
 from spacegc_envs.scenarios import SurfaceEvent
 
 FORMAT = "spacegc-envs/bgoe"
@@ -80,13 +82,27 @@ IC_BOX_SI = {
 
 @dataclass(frozen=True)
 class Bundle:
-    """One bundle: relative costate perturbation size, T / nominal tf and the trajectory count."""
+    """One bundle: relative costate perturbation size, T / nominal tf and the trajectory count.
+
+    ``initial_mass_fraction`` (mass cases): the bundle is generated about the optimum from the
+    nominal start with this initial mass (a fraction of the nominal m0; see
+    :func:`nominal_at_initial_mass`) instead of the nominal optimum. Bundles about one nominal
+    start within about 1 % of m0, whereas the initial-condition errors reach 10 % (Psyche) and 5 %
+    (67P): a network trained on them meets masses it has never seen.
+    """
 
     perturbation: float
     tf_factor: float
     count: int
+    initial_mass_fraction: float = 1.0
 
     def __post_init__(self) -> None:
+        if not (
+            math.isfinite(self.initial_mass_fraction) and 0.5 <= self.initial_mass_fraction <= 2
+        ):
+            raise ValueError(
+                f"initial_mass_fraction must be in [0.5, 2], got {self.initial_mass_fraction!r}"
+            )
         if not (math.isfinite(self.perturbation) and self.perturbation >= 0):
             raise ValueError(f"perturbation must be >= 0, got {self.perturbation!r}")
         if not (math.isfinite(self.tf_factor) and self.tf_factor > 0):
@@ -122,6 +138,49 @@ DEFAULT_BUNDLES = {
         40_000,
     ),
 }
+
+
+def nominal_at_initial_mass(
+    solution: Solution, mass_fraction: float, step: float = 0.01
+) -> Solution:
+    """The extremal from the nominal start with initial mass ``mass_fraction`` x m0, at the same
+    time of flight and smoothing, by continuation in the initial mass from ``solution`` (each
+    shooting solve starts from the last; the step halves where one fails)."""
+    problem = solution.problem
+    if problem.n != 7:
+        raise ValueError(f"{problem.scenario.name} has no mass equation: no initial mass to vary")
+    if not (math.isfinite(mass_fraction) and 0.5 <= mass_fraction <= 2):
+        raise ValueError(f"mass_fraction must be in [0.5, 2], got {mass_fraction!r}")
+    start = solution.initial_state.copy()
+    mass, costates = float(start[6]), solution.initial_costates.copy()
+    target = mass_fraction * float(problem.x0[6])
+    result = None
+    delta = math.copysign(step, target - mass)
+    while abs(target - mass) > 1e-15:
+        trial_mass = target if abs(target - mass) <= abs(delta) else mass + delta
+        start[6] = trial_mass
+        shooter = Shooter(problem, initial_state=start)
+        trial = shooter.solve(
+            costates / shooter.scale, solution.epsilon, solution.time_of_flight, tol=1e-9
+        )
+        if trial.success:
+            mass, costates, result = trial_mass, trial.costates0, trial
+        else:
+            delta /= 2
+            if abs(delta) < 1e-5:
+                raise RuntimeError(
+                    f"continuation in initial mass stalled at {mass!r} on the way to {target!r}"
+                )
+    if result is None:
+        return solution
+    start[6] = mass
+    return from_shooting(
+        problem,
+        result,
+        label=f"{solution.label} m0 x {mass_fraction:g}".strip(),
+        method=solution.method + f", then continuation in m0 to {mass_fraction:g} m0",
+        initial_state=start,
+    )
 
 
 def ic_box(problem: Problem) -> tuple[float, float]:
@@ -174,6 +233,18 @@ class Generator:
                 self.altitude = altitude_function(self.problem.scenario.name)[0]
             except FileNotFoundError:
                 self.altitude = None
+
+    def about(self, solution: Solution) -> Generator:
+        """This generator (its compiled integrator shared) about another extremal of the same
+        problem, e.g. :func:`nominal_at_initial_mass`."""
+        if solution.scenario != self.solution.scenario:
+            raise ValueError(
+                f"a {self.solution.scenario} generator cannot generate about a "
+                f"{solution.scenario} solution"
+            )
+        other = copy.copy(self)
+        other.solution = solution
+        return other
 
     # -- perturbing the final costates ---------------------------------------------------------
     def perturbed_final_costates(
@@ -392,10 +463,16 @@ def generate(
 
         bar = tqdm(total=sum(b.count for b in bundles), desc=f"BGOE {name}", unit="traj")
     bundle_reports = []
+    about_mass: dict[float, Generator] = {1.0: generator}
     for index, bundle in enumerate(bundles):
         tally = {"attempted": 0, "qualified": 0}
         accepted = 0
-        for arrays, latest in generator.bundle(
+        fraction = bundle.initial_mass_fraction
+        if fraction not in about_mass:
+            about_mass[fraction] = generator.about(
+                nominal_at_initial_mass(generator.solution, fraction)
+            )
+        for arrays, latest in about_mass[fraction].bundle(
             bundle, rng, max_attempts=max_attempts_factor * bundle.count, progress=bar
         ):
             tally = latest

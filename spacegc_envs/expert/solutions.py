@@ -202,15 +202,24 @@ def propagate_solution(
     return grid, out[-1]
 
 
-def from_shooting(problem: Problem, result, label: str, method: str, notes: str = "") -> Solution:
-    """A :class:`Solution` from a converged :class:`~spacegc_envs.expert.shooting.ShootingResult`."""
+def from_shooting(
+    problem: Problem,
+    result,
+    label: str,
+    method: str,
+    notes: str = "",
+    initial_state: np.ndarray | None = None,
+) -> Solution:
+    """A :class:`Solution` from a converged :class:`~spacegc_envs.expert.shooting.ShootingResult`
+    shot from ``initial_state`` (default: the scenario's start)."""
     n = problem.n
+    start = problem.x0 if initial_state is None else np.asarray(initial_state, dtype=float)
     sol = Solution(
         scenario=problem.scenario.name,
         label=label,
         epsilon=float(result.epsilon),
         time_of_flight=float(result.tf),
-        initial_state=problem.x0.copy(),
+        initial_state=start.copy(),
         initial_costates=np.asarray(result.costates0, dtype=float).copy(),
         final_state=result.final[:n].copy(),
         final_costates=result.final[n:].copy(),
