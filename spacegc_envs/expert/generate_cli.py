@@ -2,6 +2,9 @@
 
 Example: ``spacegc-envs generate psyche --out data/psyche --quick`` (a few hundred trajectories
 per bundle, seconds); without ``--quick`` the paper's bundle sizes (minutes to hours).
+``--format minari`` also writes the dataset as a Minari dataset (``--dataset-id``, default
+``spacegc/<scenario>-bgoe-v0``), in the environment's conventions: see
+:mod:`spacegc_envs.expert.minari_export`.
 """
 
 from __future__ import annotations
@@ -44,6 +47,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--chunk-size", type=int, default=50_000, help="rows per chunk file")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--format",
+        choices=("npz", "minari"),
+        default="npz",
+        help="npz (default): the chunks and manifest in --out; minari: those, and from them a "
+        "Minari dataset (episodes in the environment's observation, action and reward "
+        "conventions) for offline-RL and imitation libraries",
+    )
+    parser.add_argument(
+        "--dataset-id",
+        default=None,
+        help="Minari dataset id, (namespace/)name-v(version) (default spacegc/<scenario>-bgoe-v0)",
+    )
+    parser.add_argument(
+        "--minari-root",
+        default=None,
+        help="folder of Minari datasets to write into (default $MINARI_DATASETS_PATH, else "
+        "~/.minari/datasets)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -52,6 +74,12 @@ def run(args: argparse.Namespace) -> int:
     from spacegc_envs.expert.bgoe import DEFAULT_BUNDLES, generate
     from spacegc_envs.expert.solutions import load_solution
 
+    if args.format != "minari" and (args.dataset_id or args.minari_root):
+        raise ValueError("--dataset-id and --minari-root go with --format minari")
+    if args.format == "minari":
+        from spacegc_envs.expert.minari_export import require_minari
+
+        require_minari()
     solution = load_solution(args.scenario)
     bundles = DEFAULT_BUNDLES[solution.scenario]
     count = QUICK_COUNT if args.quick else args.count
@@ -74,5 +102,14 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"  bundle perturbation {b['perturbation']:g}, tf x {b['tf_factor']:g}: "
             f"{b['accepted']} kept; {100 * rate:.1f} % of {b['attempted']} candidates qualified"
+        )
+    if args.format == "minari":
+        from spacegc_envs.expert.minari_export import export
+
+        dataset_id = args.dataset_id or f"spacegc/{solution.scenario.replace('_', '-')}-bgoe-v0"
+        dataset = export(args.out, dataset_id, root=args.minari_root)
+        print(
+            f"wrote Minari dataset {dataset_id}: {dataset.total_episodes} episodes, "
+            f"{dataset.total_steps} steps, in {dataset.storage.data_path.parent}"
         )
     return 0
