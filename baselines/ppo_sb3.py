@@ -16,6 +16,13 @@ about 25 episodes per update). Observations are not normalised: the network insi
 sees the raw (non-dimensional) state, so the actor must too; rewards are normalised (VecNormalize)
 because the mass objective's are in m/s.
 
+``--init bc`` (or ``gcnet:PATH``) starts the actor from a trained G&CNET, its architecture and
+weights (the paper's future-work suggestion: fine-tune BC with RL); ``--critic-warmup N`` then
+trains the critic alone for N updates, so that the first advantages, from an untrained critic, do
+not pull the actor off (measured on Psyche: 3 such updates moved the BC network's nominal landing
+from 1471 m / 20.4 m/s to 3564 m / 34.2 m/s). ``--initial-conditions IC`` trains under the case's
+IC preset, as the paper's RL does.
+
 Writes ``gcnet.npz`` (the trained network, for ``spacegc-envs evaluate --policy gcnet:PATH``) and
 the SB3 model to ``--out`` (default under ``./runs``, which git ignores).
 """
@@ -38,16 +45,23 @@ from stable_baselines3.common.vec_env import SubprocVecEnv, VecMonitor, VecNorma
 from torch import nn
 
 import spacegc_envs  # noqa: F401  (registration)
-from spacegc_envs.gcnet import GCNet, save_gcnet
+from spacegc_envs.gcnet import GCNet, load_gcnet, save_gcnet
 from spacegc_envs.integrations.sb3_n_plus_d import sb3_n_plus_d
 from spacegc_envs.integrations.sb3_vec_env import batched_sb3_vec_env
 from spacegc_envs.wrappers import RedistributionRecorder
+from spacegc_envs.wrappers.presets import get_preset, scenario_name_of_env_id
 
 
 class GCNetActorCriticPolicy(ActorCriticPolicy):
-    """SB3's actor-critic with the paper's actor: softplus hidden layers and a tanh mean."""
+    """SB3's actor-critic with the paper's actor: softplus hidden layers and a tanh mean.
 
-    def __init__(self, *args, **kwargs):
+    ``actor`` = ``(GCNet, flat parameters)`` replaces the actor by that network, weights
+    included (a warm start, e.g. from a BC G&CNET, SIREN layers and all); the critic keeps its
+    own softplus layers either way.
+    """
+
+    def __init__(self, *args, actor: tuple[GCNet, np.ndarray] | None = None, **kwargs):
+        self._actor_init = actor
         kwargs.setdefault("net_arch", {"pi": [32, 32, 32], "vf": [64, 64]})
         kwargs.setdefault("activation_fn", nn.Softplus)
         kwargs.setdefault("log_std_init", math.log(0.1))
@@ -55,7 +69,17 @@ class GCNetActorCriticPolicy(ActorCriticPolicy):
 
     def _build(self, lr_schedule) -> None:
         super()._build(lr_schedule)
-        self.action_net = nn.Sequential(self.action_net, nn.Tanh())
+        if self._actor_init is None:
+            self.action_net = nn.Sequential(self.action_net, nn.Tanh())
+        else:
+            network, flat = self._actor_init
+            if network.output_activation != "tanh":
+                raise ValueError("the actor's output activation must be tanh (the action box)")
+            layers = list(network.torch_module(flat).float())
+            # Hidden layers as the actor's latent, the last Linear and its tanh as the head.
+            self.mlp_extractor.policy_net = nn.Sequential(*layers[:-2])
+            self.mlp_extractor.latent_dim_pi = network.hidden_sizes[-1]
+            self.action_net = nn.Sequential(*layers[-2:])
         # The optimiser was made for the old module list: make it again with the new head.
         self.optimizer = self.optimizer_class(
             self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
@@ -65,6 +89,31 @@ class GCNetActorCriticPolicy(ActorCriticPolicy):
         """The actor in the G&CNET flat layout (torch ``parameters()`` order of its layers)."""
         layers = [*self.mlp_extractor.policy_net.parameters(), *self.action_net.parameters()]
         return np.concatenate([p.detach().cpu().double().numpy().ravel() for p in layers])
+
+
+class CriticWarmup(BaseCallback):
+    """Hold the actor (and its log std) fixed for the first ``updates`` updates, so that a
+    warm-started actor is not moved by advantages from a critic that has learnt nothing yet."""
+
+    def __init__(self, updates: int) -> None:
+        super().__init__()
+        self.updates = updates
+        self.rollouts = 0
+
+    def _on_rollout_start(self) -> None:
+        policy = self.model.policy
+        frozen = self.rollouts < self.updates
+        actor = [
+            *policy.mlp_extractor.policy_net.parameters(),
+            *policy.action_net.parameters(),
+            policy.log_std,
+        ]
+        for parameter in actor:
+            parameter.requires_grad_(not frozen)
+        self.rollouts += 1
+
+    def _on_step(self) -> bool:
+        return True
 
 
 class SyncNetworkIntoEnvs(BaseCallback):
@@ -82,6 +131,38 @@ class SyncNetworkIntoEnvs(BaseCallback):
 
     def _on_step(self) -> bool:
         return True
+
+
+def load_actor(init: str | None, env_id: str, n_inputs: int, n_outputs: int):
+    """``(GCNet, flat parameters)`` of ``--init``, or None (train from scratch)."""
+    if init is None:
+        return None
+    if init == "bc":
+        from spacegc_envs import policies
+
+        shipped = policies.load("bc", scenario_name_of_env_id(env_id))
+        network, flat = shipped.network, shipped.parameters
+    elif init.startswith("gcnet:"):
+        network, flat, _ = load_gcnet(init.removeprefix("gcnet:"))
+    else:
+        raise SystemExit(f"--init must be 'bc' or 'gcnet:PATH', got {init!r}")
+    if (network.n_inputs, network.n_outputs) != (n_inputs, n_outputs):
+        raise SystemExit(
+            f"--init {init}: a network with {network.n_inputs} inputs and {network.n_outputs} "
+            f"outputs does not fit {env_id} ({n_inputs}, {n_outputs})"
+        )
+    return network, np.asarray(flat, dtype=np.float64)
+
+
+def compose(wrappers):
+    """One wrapper class-like callable applying ``wrappers`` in order (SB3's wrapper_class)."""
+
+    def wrap(env):
+        for wrapper in wrappers:
+            env = wrapper(env)
+        return env
+
+    return wrap
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -107,6 +188,27 @@ def main(argv: list[str] | None = None) -> None:
         default=Path("runs/ppo_sb3"),
         help="output directory (default runs/ppo_sb3; runs/ is git-ignored)",
     )
+    parser.add_argument(
+        "--init",
+        default=None,
+        help="warm start: the actor from a G&CNET file (gcnet:PATH) or this suite's shipped "
+        "network of the case (bc); default: the paper's RL actor from scratch",
+    )
+    parser.add_argument(
+        "--initial-conditions",
+        choices=("nominal", "IC"),
+        default="nominal",
+        help="train from the nominal start or under the case's IC preset (the paper's RL)",
+    )
+    parser.add_argument(
+        "--log-std-init", type=float, default=math.log(0.1), help="initial log std (paper: ln 0.1)"
+    )
+    parser.add_argument(
+        "--critic-warmup",
+        type=int,
+        default=0,
+        help="updates that train the critic only, the actor held (for a warm start)",
+    )
     parser.add_argument("--quick", action="store_true", help="3 small updates")
     args = parser.parse_args(argv)
 
@@ -128,13 +230,17 @@ def main(argv: list[str] | None = None) -> None:
     updates = 3 if args.quick else args.updates
 
     n_plus_d = args.reward == "n+d"
+    actor = load_actor(args.init, args.env, n_inputs, n_outputs)
+    network = GCNet.for_rl(n_inputs, n_outputs) if actor is None else actor[0]
+    wrappers = []
+    if args.initial_conditions == "IC":
+        wrappers.append(get_preset(scenario_name_of_env_id(args.env), "IC").wrap)
+    if n_plus_d:
+        wrappers.append(RedistributionRecorder)
+    env_kwargs = {"control_mode": "integrated", "network": network}
     if args.vec_env == "batched":
         env = batched_sb3_vec_env(
-            args.env,
-            n_envs=args.n_envs,
-            seed=args.seed,
-            control_mode="integrated",
-            lane_wrappers=[RedistributionRecorder] if n_plus_d else [],
+            args.env, n_envs=args.n_envs, seed=args.seed, lane_wrappers=wrappers, **env_kwargs
         )
         env = VecMonitor(env)  # episode returns for the log (make_vec_env adds Monitor itself)
     else:
@@ -142,8 +248,8 @@ def main(argv: list[str] | None = None) -> None:
             args.env,
             n_envs=args.n_envs,
             seed=args.seed,
-            env_kwargs={"control_mode": "integrated"},
-            wrapper_class=RedistributionRecorder if n_plus_d else None,
+            env_kwargs=env_kwargs,
+            wrapper_class=compose(wrappers) if wrappers else None,
             vec_env_cls=SubprocVecEnv if args.vec_env == "subproc" else None,
         )
     # N + D overwrites the buffer's rewards with redistributed raw ones, so the rewards are not
@@ -161,15 +267,19 @@ def main(argv: list[str] | None = None) -> None:
         seed=args.seed,
         device="cpu",
         verbose=0,
+        policy_kwargs={"actor": actor, "log_std_init": args.log_std_init},
         **buffer_kwargs,
     )
-    network = GCNet.for_rl(n_inputs, n_outputs)
     assert model.policy.actor_parameters().shape == (network.n_parameters,)
+    if actor is not None:
+        np.testing.assert_allclose(model.policy.actor_parameters(), actor[1], rtol=1e-6, atol=1e-7)
     torch.set_num_threads(1)
 
     start = time.perf_counter()
     sync = SyncNetworkIntoEnvs()
     callbacks = [sync] if n_plus_d_callback is None else [sync, n_plus_d_callback]
+    if args.critic_warmup > 0:
+        callbacks.append(CriticWarmup(args.critic_warmup))
     model.learn(total_timesteps=updates * n_steps * args.n_envs, callback=CallbackList(callbacks))
     elapsed = time.perf_counter() - start
 
@@ -189,7 +299,10 @@ def main(argv: list[str] | None = None) -> None:
 
     # One deterministic episode of the trained network, integrated in the dynamics.
     check = gym.make(
-        args.env, control_mode="integrated", network_parameters=model.policy.actor_parameters()
+        args.env,
+        control_mode="integrated",
+        network=network,
+        network_parameters=model.policy.actor_parameters(),
     )
     check.reset(seed=args.seed)
     while True:

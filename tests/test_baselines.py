@@ -101,3 +101,47 @@ def test_sb3_baseline_quick_run_with_n_plus_d_on_the_batched_env(tmp_path):
     assert result.returncode == 0, result.stderr[-2000:]
     assert "deterministic episode" in result.stdout
     assert (tmp_path / "gcnet.npz").exists()
+
+
+def test_sb3_warm_start_from_the_shipped_bc_network_flies_it_until_the_critic_warmup_ends():
+    """--init bc puts the shipped BC G&CNET (SIREN layers) in as the actor, weights exact; the
+    critic warm-up keeps it there, so the environments fly exactly that network."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from spacegc_envs import policies
+
+    baseline = load_baseline()
+    shipped = policies.load("bc", "psyche")
+    actor = baseline.load_actor("bc", "SpaceGC/Psyche-v0", 7, 4)
+    assert actor[0] == shipped.network
+    env = DummyVecEnv(
+        [lambda: gym.make("SpaceGC/Psyche-v0", control_mode="integrated", network=actor[0])]
+    )
+    model = PPO(
+        baseline.GCNetActorCriticPolicy,
+        env,
+        n_steps=16,
+        batch_size=16,
+        n_epochs=2,
+        device="cpu",
+        policy_kwargs={"actor": actor},
+    )
+    np.testing.assert_allclose(model.policy.actor_parameters(), shipped.parameters, atol=1e-7)
+    observations = np.random.default_rng(1).normal(1.0, 0.1, size=(8, 7)).astype(np.float32)
+    with torch.no_grad():
+        mean = model.policy.get_distribution(torch.as_tensor(observations)).distribution.mean
+    expected = shipped.network.numpy_forward(observations, shipped.parameters)
+    # SB3's actor runs in float32: the SIREN's folded first layer (weights / std, times
+    # omega_0 = 30) turns float32 rounding into output differences of a few 1e-4.
+    np.testing.assert_allclose(mean.numpy(), expected, atol=1e-3)
+    before = model.policy.actor_parameters()
+    critic_before = [p.detach().clone() for p in model.policy.value_net.parameters()]
+    model.learn(32, callback=baseline.CriticWarmup(updates=2))
+    np.testing.assert_array_equal(model.policy.actor_parameters(), before)
+    assert any(
+        not torch.equal(a, b)
+        for a, b in zip(critic_before, model.policy.value_net.parameters(), strict=True)
+    )
+    with pytest.raises(SystemExit, match="does not fit"):
+        baseline.load_actor("bc", "SpaceGC/Psyche-v0", 6, 3)
