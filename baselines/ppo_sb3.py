@@ -30,6 +30,7 @@ the SB3 model to ``--out`` (default under ``./runs``, which git ignores).
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import time
 from pathlib import Path
@@ -117,12 +118,18 @@ class CriticWarmup(BaseCallback):
 
 
 class SyncNetworkIntoEnvs(BaseCallback):
-    """Before each rollout, load the actor's weights into every environment's integrator (and
-    keep the mean return of the last 100 episodes, as SB3 logs it, per rollout)."""
+    """Before each rollout, load the actor's weights into every environment's integrator; keep
+    the learning curve: per rollout, the samples seen so far, the mean return of the last 100
+    episodes (as SB3 logs it) and the share of the rollout's finished episodes that converged
+    (within both radii), printed as it goes when ``log`` is given."""
 
-    def __init__(self) -> None:
+    def __init__(self, log=None) -> None:
         super().__init__()
         self.mean_returns: list[float] = []
+        self.curve: list[dict] = []
+        self.log = log
+        self._finished = self._converged = 0
+        self._start = time.perf_counter()
 
     def _on_rollout_start(self) -> None:
         self.training_env.env_method("set_network_parameters", self.model.policy.actor_parameters())
@@ -130,7 +137,33 @@ class SyncNetworkIntoEnvs(BaseCallback):
             self.mean_returns.append(float(np.mean([e["r"] for e in self.model.ep_info_buffer])))
 
     def _on_step(self) -> bool:
+        for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
+            if done:
+                self._finished += 1
+                self._converged += bool(info.get("converged", False))
         return True
+
+    def _on_rollout_end(self) -> None:
+        buffer = self.model.ep_info_buffer
+        point = {
+            "update": len(self.curve) + 1,
+            "samples": int(self.model.num_timesteps),
+            "mean_return_last_100": float(np.mean([e["r"] for e in buffer])) if buffer else None,
+            "episodes": self._finished,
+            "converged_percent": 100.0 * self._converged / self._finished
+            if self._finished
+            else None,
+            "wall_s": time.perf_counter() - self._start,
+        }
+        self.curve.append(point)
+        self._finished = self._converged = 0
+        if self.log is not None:
+            ret, conv = point["mean_return_last_100"], point["converged_percent"]
+            self.log(
+                f"update {point['update']:4d}  samples {point['samples']:8d}  "
+                f"return {'-' if ret is None else f'{ret:.4g}'}  episodes {point['episodes']:3d}  "
+                f"converged {'-' if conv is None else f'{conv:.0f}'} %  ({point['wall_s']:.0f} s)"
+            )
 
 
 def load_actor(init: str | None, env_id: str, n_inputs: int, n_outputs: int):
@@ -203,6 +236,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--log-std-init", type=float, default=math.log(0.1), help="initial log std (paper: ln 0.1)"
     )
+    parser.add_argument("--lr", type=float, default=3e-4, help="learning rate (paper: 3e-4)")
     parser.add_argument(
         "--critic-warmup",
         type=int,
@@ -259,7 +293,7 @@ def main(argv: list[str] | None = None) -> None:
     model = PPO(
         GCNetActorCriticPolicy,
         env,
-        learning_rate=3e-4,
+        learning_rate=args.lr,
         clip_range=0.2,
         n_epochs=10,
         n_steps=n_steps,
@@ -276,7 +310,7 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(1)
 
     start = time.perf_counter()
-    sync = SyncNetworkIntoEnvs()
+    sync = SyncNetworkIntoEnvs(log=None if args.quick else lambda line: print(line, flush=True))
     callbacks = [sync] if n_plus_d_callback is None else [sync, n_plus_d_callback]
     if args.critic_warmup > 0:
         callbacks.append(CriticWarmup(args.critic_warmup))
@@ -296,6 +330,7 @@ def main(argv: list[str] | None = None) -> None:
         },
     )
     model.save(args.out / "ppo_model.zip")
+    (args.out / "curve.json").write_text(json.dumps(sync.curve, indent=1) + "\n")
 
     # One deterministic episode of the trained network, integrated in the dynamics.
     check = gym.make(
