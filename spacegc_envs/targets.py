@@ -56,7 +56,9 @@ class KeplerTarget:
         h = np.cross(r, v)
         eccentricity_vector = np.cross(v, h) - r / rn
         e = float(np.linalg.norm(eccentricity_vector))
-        a = 1.0 / (2.0 / rn - float(v @ v))
+        inverse_a = 2.0 / rn - float(v @ v)
+        # A parabola (1/a = 0) is refused below with the others, not by a ZeroDivisionError.
+        a = 1.0 / inverse_a if inverse_a != 0.0 else math.inf
         if not (0.0 < e < 1.0) or a <= 0.0:
             raise ValueError(
                 f"a Kepler target must be on an ellipse with e > 0; got e={e!r}, a={a!r}"
@@ -79,12 +81,11 @@ class KeplerTarget:
         e = self.eccentricity
         mean = math.remainder(self.mean_anomaly_0 + self.mean_motion * t, 2 * math.pi)
         big_e = mean + e * math.sin(mean) / (1.0 - math.sin(mean + e) + math.sin(mean))
-        for _ in range(50):
-            f = big_e - e * math.sin(big_e) - mean
-            step = f / (1.0 - e * math.cos(big_e))
-            big_e -= step
-            if abs(step) < 1e-15:
-                break
+        big_e, converged = _kepler_newton(big_e, mean, e)
+        if not converged:
+            # Above e ~ 0.9 this starter can send Newton's method astray (mean anomaly near or
+            # below 0); from +-pi it converges monotonically (E - e sin E is convex on [0, pi]).
+            big_e, _ = _kepler_newton(math.copysign(math.pi, mean), mean, e)
         return big_e
 
     def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -112,18 +113,20 @@ class KeplerTarget:
         follows, by Sterbenz)."""
         e = self.eccentricity
         two_pi = 2 * math.pi
-        mean = np.fmod(self.mean_anomaly_0 + self.mean_motion * np.asarray(t, dtype=float), two_pi)
+        angle = self.mean_anomaly_0 + self.mean_motion * np.asarray(t, dtype=float)
+        mean = np.fmod(angle, two_pi)
         mean = np.where(mean > 0.5 * two_pi, mean - two_pi, mean)
         mean = np.where(mean < -0.5 * two_pi, mean + two_pi, mean)
+        # At a tie (+-pi exactly) math.remainder rounds the quotient to even: do as it does.
+        ties = np.abs(mean) == 0.5 * two_pi
+        if ties.any():
+            mean[ties] = [math.remainder(x, two_pi) for x in angle[ties]]
         big_e = mean + e * np.sin(mean) / (1.0 - np.sin(mean + e) + np.sin(mean))
-        active = np.ones(big_e.shape, dtype=bool)
-        for _ in range(50):
-            f = big_e - e * np.sin(big_e) - mean
-            step = f / (1.0 - e * np.cos(big_e))
-            big_e = np.where(active, big_e - step, big_e)
-            active &= ~(np.abs(step) < 1e-15)
-            if not active.any():
-                break
+        big_e, active = _kepler_newton_many(big_e, mean, e, np.ones(big_e.shape, dtype=bool))
+        if active.any():
+            # Not converged: restart from +-pi, as the scalar path does.
+            restart = np.where(active, np.copysign(math.pi, mean), big_e)
+            big_e, _ = _kepler_newton_many(restart, mean, e, active)
         return np.cos(big_e), np.sin(big_e)
 
     def _perifocal_state(self, t: float) -> tuple[list[float], list[float]]:
@@ -152,6 +155,30 @@ class KeplerTarget:
         return tuple(
             along_p * float(self.p_hat[k]) + along_q * float(self.q_hat[k]) for k in range(3)
         )
+
+
+def _kepler_newton(big_e: float, mean: float, e: float) -> tuple[float, bool]:
+    """Newton's method on E - e sin E = M from ``big_e``: (E, whether a step fell below 1e-15)."""
+    for _ in range(50):
+        f = big_e - e * math.sin(big_e) - mean
+        step = f / (1.0 - e * math.cos(big_e))
+        big_e -= step
+        if abs(step) < 1e-15:
+            return big_e, True
+    return big_e, False
+
+
+def _kepler_newton_many(big_e, mean, e, active) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_kepler_newton` element by element where ``active``: (E, still not converged)."""
+    active = active.copy()
+    for _ in range(50):
+        f = big_e - e * np.sin(big_e) - mean
+        step = f / (1.0 - e * np.cos(big_e))
+        big_e = np.where(active, big_e - step, big_e)
+        active &= ~(np.abs(step) < 1e-15)
+        if not active.any():
+            break
+    return big_e, active
 
 
 def _errors(state, position, velocity) -> tuple[float, float]:
