@@ -28,6 +28,13 @@ the control parametrisation and the optimiser differ from the indirect method, s
 between the two is a check of the optimum. A piecewise-constant control can only do worse than
 the continuous optimum, by an amount that shrinks with N (the switching segments carry an
 intermediate throttle).
+
+Landings (:func:`constrained_landing`, ``python -m spacegc_envs.expert.direct``): the state
+constraint altitude >= the environment's event level at the segment boundaries and at points
+inside the segments (``checks``), checked between them on the propagated arcs; warm-started from
+a stored extremal that stays above ground (a start through the body is refused: SLSQP does not
+come back from one). A feasible result is a flown trajectory, so its m_f is achievable: a lower
+bound on the best m_f (an upper bound on the propellant) of the state-constrained problem.
 """
 
 from __future__ import annotations
@@ -74,6 +81,7 @@ class DirectTranscription:
         phi_bound: float | None = -1.0,
         min_altitude_m: float | None = None,
         altitude=None,
+        checks: int = 1,
     ) -> None:
         """``phi_bound``: |phi| <= phi_bound (None: unbounded). Default: unbounded for the
         time-optimal case, pi/2 for the mass cases (see the module docstring).
@@ -81,6 +89,8 @@ class DirectTranscription:
         ``min_altitude_m`` (landings): the state constraint altitude >= min_altitude_m at every
         segment boundary but the last (the target), with ``altitude(points_m) -> m`` (default:
         the body's shipped surface model); :meth:`altitude_profile` checks it between them.
+        ``checks`` > 1 puts the constraint at that many equally spaced points per segment (the
+        boundary and ``checks - 1`` inside), as the segment is propagated in as many sub-steps.
 
         ``fixed_time=True`` on the time-optimal case gives it a free throttle and a fixed tf
         (a minimum-energy stage for naive starts); by default tf is free there."""
@@ -90,8 +100,11 @@ class DirectTranscription:
             raise ValueError(f"nodes must be an int >= 1 dividing segments, got {nodes!r}")
         # Few nodes: SLSQP's dense subproblem costs O(variables^3), and the controls already
         # number 4 N; a node every K segments keeps the arcs short enough to stay well posed.
+        if not (isinstance(checks, int) and checks >= 1):
+            raise ValueError(f"checks must be an int >= 1 (points per segment), got {checks!r}")
         self.M = nodes
         self.K = segments // nodes
+        self.checks = checks
         self.problem = problem
         self.N = segments
         self.n = problem.n
@@ -191,41 +204,48 @@ class DirectTranscription:
         return np.array(out)
 
     def _evaluate(self, w: np.ndarray):
-        """Defects (M n,), their Jacobian, and the positions (N - 1, 3) at the segment
-        boundaries 1..N-1 (propagated inside an arc, the node variables at arc starts) with
-        their Jacobian (N - 1, 3, w.size)."""
-        N, n, k, M, K = self.N, self.n, self.n_controls, self.M, self.K
+        """Defects (M n,), their Jacobian, and the positions (P, 3) at the altitude constraint's
+        points, with their Jacobian (P, 3, w.size). The points are at t = (i + s / checks) h for
+        every segment i and s = 0 .. checks - 1, but t = 0: the segment boundaries and checks - 1
+        points inside each segment, P = N checks - 1 (at an arc's start the node variables;
+        elsewhere propagated, a segment in ``checks`` sub-steps of its one control)."""
+        N, n, k, M, K, c = self.N, self.n, self.n_controls, self.M, self.K, self.checks
         nodes, controls, tf = self.unpack(w)
         angles = self._angles(w)
         h = tf / N
         defects = np.empty((M, n))
         jac = np.zeros((M * n, w.size))
-        positions = np.empty((N - 1, 3))
-        positions_jac = np.zeros((N - 1, 3, w.size))
+        positions = np.empty((N * c - 1, 3))
+        positions_jac = np.zeros((N * c - 1, 3, w.size))
         for j in range(1, M):
-            positions[j * K - 1] = nodes[j, :3]
-            positions_jac[j * K - 1, :, (j - 1) * n : (j - 1) * n + 3] = np.eye(3)
+            positions[j * K * c - 1] = nodes[j, :3]
+            positions_jac[j * K * c - 1, :, (j - 1) * n : (j - 1) * n + 3] = np.eye(3)
         for j in range(M):
             x = nodes[j]
             d_node = np.eye(n)
             d_controls = []
             d_tf = np.zeros(n)
             for i in range(j * K, (j + 1) * K):
-                x, a, b = self._segment(x, controls[i], h)
-                # Chain rule through the segments of this node's arc.
-                d_node = a @ d_node
-                d_controls = [a @ d for d in d_controls]
-                d_controls.append(self._control_jacobian(b, angles[i]))
-                if self.free_tf:
-                    d_tf = a @ d_tf + self._rhs(x, pars=controls[i]).ravel() / N
-                if i < (j + 1) * K - 1:  # a boundary inside the arc
-                    positions[i] = x[:3]
-                    if j > 0:
-                        positions_jac[i, :, (j - 1) * n : j * n] = d_node[:3]
-                    for i2, d in zip(range(j * K, i + 1), d_controls, strict=True):
-                        positions_jac[i, :, M * n + i2 * k : M * n + (i2 + 1) * k] = d[:3]
+                d_pars = np.zeros((n, 4))  # d(state)/d(segment i's runtime parameters)
+                for sub in range(c):
+                    x, a, b = self._segment(x, controls[i], h / c)
+                    # Chain rule through the (sub-)segments of this node's arc.
+                    d_node = a @ d_node
+                    d_controls = [a @ d for d in d_controls]
+                    d_pars = a @ d_pars + b
                     if self.free_tf:
-                        positions_jac[i, :, -1] = d_tf[:3]
+                        d_tf = a @ d_tf + self._rhs(x, pars=controls[i]).ravel() / (N * c)
+                    point = i * c + sub  # this sub-step's end is constraint point + 1
+                    if point < (j + 1) * K * c - 1:  # a point inside the arc
+                        positions[point] = x[:3]
+                        if j > 0:
+                            positions_jac[point, :, (j - 1) * n : j * n] = d_node[:3]
+                        here = [*d_controls, self._control_jacobian(d_pars, angles[i])]
+                        for i2, d in zip(range(j * K, i + 1), here, strict=True):
+                            positions_jac[point, :, M * n + i2 * k : M * n + (i2 + 1) * k] = d[:3]
+                        if self.free_tf:
+                            positions_jac[point, :, -1] = d_tf[:3]
+                d_controls.append(self._control_jacobian(d_pars, angles[i]))
             defects[j] = x - nodes[j + 1]
             rows = slice(j * n, (j + 1) * n)
             if j > 0:
@@ -249,9 +269,11 @@ class DirectTranscription:
         gradient = (around[:, :3] - around[:, 3:]) / (2.0 * step_m) * length
         return base, gradient
 
-    def altitude_profile(self, w_or_result, fine: int = 50) -> tuple[np.ndarray, np.ndarray]:
-        """Times and altitudes (m) along the transcription, ``fine`` samples per segment
-        (the check between the constrained boundaries)."""
+    def dense_states(self, w_or_result, fine: int = 50) -> tuple[np.ndarray, np.ndarray]:
+        """Times and states along the transcription, ``fine`` samples per segment (each segment
+        propagated from its start with its constant control; the final state last)."""
+        if not (isinstance(fine, int) and fine >= 1):
+            raise ValueError(f"fine must be an int >= 1 (samples per segment), got {fine!r}")
         if isinstance(w_or_result, DirectResult):
             nodes, controls, tf = w_or_result.nodes, w_or_result.controls, w_or_result.tf
         else:
@@ -267,15 +289,23 @@ class DirectTranscription:
             grid = np.linspace(0.0, h, fine + 1)[: fine if i < self.N - 1 else fine + 1]
             states.append(ta.propagate_grid(grid)[-1][:, :n])
             times.append(i * h + grid)
-        z = np.vstack(states)
-        altitude = (
-            self._altitude
-            or __import__(
-                "spacegc_envs.expert.surface", fromlist=["altitude_function"]
-            ).altitude_function(self.problem.scenario.name)[0]
-        )
+        return np.concatenate(times), np.vstack(states)
+
+    def altitudes_m(self, states: np.ndarray) -> np.ndarray:
+        """Altitudes (m) of non-dimensional states (P, >= 3) on the surface model."""
+        if self._altitude is None:
+            from spacegc_envs.expert.surface import altitude_function
+
+            self._altitude = altitude_function(self.problem.scenario.name)[0]
         length = self.problem.scenario.units.length_m
-        return np.concatenate(times), np.asarray(altitude(z[:, :3] * length), float).ravel()
+        points = np.atleast_2d(states)[:, :3] * length
+        return np.asarray(self._altitude(points), float).ravel()
+
+    def altitude_profile(self, w_or_result, fine: int = 50) -> tuple[np.ndarray, np.ndarray]:
+        """Times and altitudes (m) along the transcription, ``fine`` samples per segment
+        (the check between the constrained boundaries)."""
+        times, states = self.dense_states(w_or_result, fine)
+        return times, self.altitudes_m(states)
 
     # -- the optimisation ---------------------------------------------------------------------
     def solve(
@@ -577,3 +607,360 @@ def solve_time_optimal_naive(
     if verbose:
         print(f"  stage 2 (constant acceleration): tf {stage2.tf:.6f}, {stage2.iterations} it")
     return stage2, stage1, guess[2]
+
+
+# -- the state-constrained landing -------------------------------------------------------------
+
+
+def _resolve_start(start):
+    """A stored solution from a :class:`Solution`, a scenario name, a stem of ``solutions/`` or a
+    path; a ValueError naming ``start`` otherwise."""
+    from spacegc_envs.expert.solutions import SOLUTIONS_DIR, Solution, load_solution
+
+    if isinstance(start, Solution):
+        return start, start.label
+    key = str(start)
+    stored = SOLUTIONS_DIR / f"{key}.json"
+    try:
+        if stored.is_file() and key != "cross_check":
+            return load_solution(stored), key
+        return load_solution(key), key
+    except FileNotFoundError:
+        raise ValueError(
+            f"start {start!r} is neither a scenario, a stored solution ("
+            + ", ".join(sorted(p.stem for p in SOLUTIONS_DIR.glob("*.json")))
+            + ") nor a solution file"
+        ) from None
+
+
+def _minimum_on_segments(transcription, result, times, altitudes, fine):
+    """The altitude minimum (m) of every segment, the sampled one refined by Brent's method on
+    the propagated arc between its neighbouring samples (at the segment's end, on the last
+    interval: a dip just before the target falls there): (N,) minima and their times."""
+    from scipy.optimize import minimize_scalar
+
+    N, n, ta = transcription.N, transcription.n, transcription.ta
+    h = result.tf / N
+
+    def altitude_at(i: int, dt: float) -> float:
+        ta.time = 0.0
+        ta.state[:n] = result.nodes[i]
+        ta.state[n:] = transcription._var_init
+        ta.pars[:] = result.controls[i]
+        ta.propagate_until(float(dt))
+        return float(transcription.altitudes_m(ta.state[:n])[0])
+
+    minima, at = np.empty(N), np.empty(N)
+    for i in range(N):
+        seg = altitudes[i * fine : (i + 1) * fine + 1]  # the next segment's start closes it
+        j = int(np.argmin(seg))
+        minima[i], at[i] = seg[j], times[i * fine + j]
+        if j > 0:
+            dt = j * h / fine
+            step = h / fine
+            found = minimize_scalar(
+                lambda s, i=i: altitude_at(i, s),
+                bounds=(dt - step, min(dt + step, h)),
+                method="bounded",
+                options={"xatol": 1e-6 * step},
+            )
+            if found.fun < minima[i]:
+                minima[i], at[i] = float(found.fun), i * h + float(found.x)
+    return minima, at
+
+
+def landing_check(transcription, result, level_m: float, fine: int = 50) -> dict:
+    """Where a direct solution of a landing stays, against the surface model: the altitude at the
+    constrained segment boundaries, its minimum inside every segment (``fine`` samples per
+    segment, each segment's minimum refined), and where the environment's terminal event (the
+    first descent to ``level_m``) fires, relative to the target.
+
+    Altitudes (m, on the surface model): ``min_altitude_at_constraint_points_m`` (where the
+    transcription constrains it), ``min_altitude_at_boundaries_m`` (segment boundaries 1..N-1),
+    ``min_altitude_between_boundaries_m`` (every segment but the last, sampled and refined),
+    ``min_altitude_last_segment_m`` (it ends at the target, on the level) and
+    ``min_altitude_m`` (all of it). The event: the first crossing of the level among the samples
+    and refined minima, located by Brent's method; its distance and speed to the target and
+    whether they are within the scenario's c_r and c_v (``event_converged``)."""
+    from scipy.optimize import brentq
+
+    from spacegc_envs.expert.surface import revolutions
+
+    problem = transcription.problem
+    scenario = problem.scenario
+    units = scenario.units
+    N, n, ta = transcription.N, transcription.n, transcription.ta
+    times, states = transcription.dense_states(result, fine)
+    h_m = transcription.altitudes_m(states)
+    minima, minima_at = _minimum_on_segments(transcription, result, times, h_m, fine)
+    boundaries = h_m[fine : N * fine : fine]  # boundaries 1 .. N-1
+    transcription._tf = result.tf
+    w = transcription.pack(result.nodes, result.controls, result.tf)
+    constrained = transcription.altitudes_m(transcription._evaluate(w)[2])
+    h = result.tf / N
+
+    def state_at(t: float) -> np.ndarray:
+        i = min(int(t / h), N - 1)
+        ta.time = 0.0
+        ta.state[:n] = result.nodes[i]
+        ta.state[n:] = transcription._var_init
+        ta.pars[:] = result.controls[i]
+        ta.propagate_until(float(t - i * h))
+        return ta.state[:n].copy()
+
+    # The samples and the refined minima together: a dip below the level between samples counts.
+    order = np.argsort(np.concatenate([times, minima_at]), kind="stable")
+    t_all = np.concatenate([times, minima_at])[order]
+    h_all = np.concatenate([h_m, minima])[order]
+    inside = t_all < result.tf * (1.0 - 1e-12)
+    below = np.nonzero(inside[1:] & (h_all[1:] <= level_m))[0]
+    if below.size == 0:
+        t_event, event_state = result.tf, result.nodes[-1]
+    else:
+        k = int(below[0]) + 1
+        t_event = brentq(
+            lambda t: float(transcription.altitudes_m(state_at(t))[0]) - level_m,
+            float(t_all[k - 1]),
+            float(t_all[k]),
+            xtol=1e-12 * result.tf,
+        )
+        event_state = state_at(t_event)
+    target_m = np.asarray(scenario.target_position_m, float)
+    target_m_s = np.asarray(scenario.target_velocity_m_s, float)
+    distance = float(np.linalg.norm(event_state[:3] * units.length_m - target_m))
+    speed = float(np.linalg.norm(event_state[3:6] * units.velocity_m_s - target_m_s))
+    end = result.nodes[-1]
+    return {
+        "samples_per_segment": fine,
+        "constraint_points_per_segment": transcription.checks,
+        "min_altitude_at_constraint_points_m": float(np.min(constrained)),
+        "min_altitude_at_boundaries_m": float(np.min(boundaries)),
+        "min_altitude_between_boundaries_m": float(np.min(minima[:-1])),
+        "min_altitude_between_boundaries_time_s": float(
+            minima_at[int(np.argmin(minima[:-1]))] * units.time_s
+        ),
+        "min_altitude_last_segment_m": float(minima[-1]),
+        "min_altitude_m": float(min(np.min(minima), np.min(h_m))),
+        "final_altitude_m": float(h_m[-1]),
+        "terminal_position_error_m": float(np.linalg.norm(end[:3] * units.length_m - target_m)),
+        "terminal_velocity_error_m_s": float(
+            np.linalg.norm(end[3:6] * units.velocity_m_s - target_m_s)
+        ),
+        "revolutions": revolutions(states),
+        "event_level_m": float(level_m),
+        "event_at_target": bool(below.size == 0),
+        "event_time_s": float(t_event * units.time_s),
+        "event_before_tf_s": float((result.tf - t_event) * units.time_s),
+        "event_distance_to_target_m": distance,
+        "event_speed_m_s": speed,
+        "event_converged": bool(
+            distance <= scenario.convergence_position_m
+            and speed <= scenario.convergence_velocity_m_s
+        ),
+    }
+
+
+def constrained_landing(
+    start="67p",
+    segments: int = 60,
+    nodes: int = 6,
+    tf_h: float | None = None,
+    min_altitude_m: float | None = None,
+    guess: str = "warm",
+    fine: int = 50,
+    maxiter: int = 400,
+    checks: int = 5,
+    previous: DirectResult | None = None,
+) -> tuple[dict, DirectResult]:
+    """A feasible state-constrained direct solution of a landing, and its check.
+
+    The constraint is altitude >= ``min_altitude_m`` (default: the environment's event level, for
+    67P the surface model's level set through the target, 51.5 m above its zero) at every segment
+    boundary but the last (the target lies on the level) and, with ``checks`` > 1, at ``checks -
+    1`` equally spaced points inside every segment; between them the altitude is checked
+    (:func:`landing_check`). A feasible result is an upper bound on the propellant of the
+    continuous problem with that state constraint (its m_f a lower bound on the best achievable),
+    short of it by the piecewise-constant control's discretisation error.
+
+    ``guess="warm"`` starts from ``start`` (a stored solution: a scenario's nominal, a stem of
+    ``solutions/`` such as ``"67p_paper_local"``, or a path): node states and segment-mean
+    controls sampled from its continuous control. Those arcs are propagated first, and a start
+    whose arcs pass through the body (below the model's zero before the end) is refused: SLSQP
+    does not recover from one (measured: from the through-the-body 0.5-revolution extremal, "more
+    than 3n iterations in LSQ subproblem"). ``guess="naive"`` uses only the start's scenario and
+    tf: blended coasts (:func:`guess_naive`), minimum energy, then minimum propellant, both without
+    the altitude constraint, whose result (checked above ground) starts the constrained solve. ``tf_h``: the time of flight (h; default the start's). ``previous``:
+    a direct result to start from instead (continuation in tf: its nodes and controls, the time
+    stretched; or refinement: its segments split, when their number divides ``segments``).
+    """
+    import time
+
+    from spacegc_envs.expert.surface import altitude_function, event_level_m
+
+    solution, name = _resolve_start(start)
+    problem = solution.problem
+    body = problem.scenario.name
+    if problem.n != 7:
+        raise ValueError(f"start {name!r} is not a mass-optimal landing (scenario {body!r})")
+    try:
+        altitude = altitude_function(body)[0]
+    except FileNotFoundError:
+        raise ValueError(
+            f"start {name!r}: scenario {body!r} has no surface model (not a landing)"
+        ) from None
+    if guess not in ("warm", "naive"):
+        raise ValueError(f"guess must be 'warm' or 'naive', got {guess!r}")
+    if not (isinstance(fine, int) and fine >= 2):
+        raise ValueError(f"fine must be an int >= 2 (samples per segment), got {fine!r}")
+    level = event_level_m(body, altitude)
+    bound = level if min_altitude_m is None else float(min_altitude_m)
+    if not np.isfinite(bound):
+        raise ValueError(f"min_altitude_m must be finite, got {min_altitude_m!r}")
+    time_s = problem.scenario.units.time_s
+    tf = solution.time_of_flight if tf_h is None else float(tf_h) * 3600.0 / time_s
+    if not (np.isfinite(tf) and tf > 0.0):
+        raise ValueError(f"tf_h must be a positive number of hours, got {tf_h!r}")
+    transcription = DirectTranscription(
+        problem, segments, nodes=nodes, min_altitude_m=bound, altitude=altitude, checks=checks
+    )
+    began = time.perf_counter()
+    stages = {}
+    if previous is not None:
+        coarse = previous.controls.shape[0]
+        if segments % coarse:
+            raise ValueError(
+                f"previous has {coarse} segments, which do not divide segments = {segments}"
+            )
+        # A finer grid from a coarser result: each segment split, its control kept, the new
+        # boundaries on its propagated arc (the same trajectory, feasible as it was).
+        split = segments // coarse
+        coarse_grid = DirectTranscription(problem, coarse, nodes=1, altitude=altitude)
+        start_nodes = coarse_grid.dense_states(previous, split)[1]
+        start_controls = np.repeat(previous.controls, split, axis=0)
+    elif guess == "warm":
+        start_nodes, start_controls, _ = guess_from_indirect(problem, solution, segments)
+    else:
+        # Nothing of the optimum: blended coasts, minimum energy, then minimum propellant, without
+        # the altitude constraint (with it SLSQP fails from these coasts: "More than 3*n
+        # iterations in LSQ subproblem", measured at 20 and 60 segments); the result, checked
+        # like any start, then starts the constrained problem.
+        free = DirectTranscription(problem, segments, nodes=nodes, altitude=altitude)
+        energy = free.solve(*guess_naive(problem, segments, tf), maxiter=maxiter, energy=True)
+        thrust = energy.controls[:, 1:] * energy.controls[:, :1]
+        unconstrained = free.solve(
+            energy.nodes, np.column_stack([energy.controls[:, 0], thrust]), tf, maxiter=maxiter
+        )
+        stages = {
+            "energy_stage_feasible": energy.success,
+            "energy_stage_iterations": energy.iterations,
+            "unconstrained_stage_feasible": unconstrained.success,
+            "unconstrained_stage_final_mass_fraction": unconstrained.objective,
+            "unconstrained_stage_iterations": unconstrained.iterations,
+        }
+        start_nodes, start_controls = unconstrained.nodes, unconstrained.controls
+    transcription._tf = tf
+    w0 = transcription.pack(start_nodes, start_controls, tf)
+    _, start_altitudes = transcription.altitude_profile(w0, fine)
+    start_min = float(np.min(start_altitudes[:-1]))
+    if start_min < 0.0:
+        raise ValueError(
+            f"start {name!r} ({guess}) passes through the body: altitude {start_min:.1f} m on "
+            f"its {segments}-segment arcs; start from a trajectory above ground"
+        )
+    result = transcription.solve(start_nodes, start_controls, tf, maxiter=maxiter)
+    seconds = time.perf_counter() - began
+    check = landing_check(transcription, result, level, fine)
+    report = {
+        "scenario": body,
+        "start": name,
+        "guess": guess,
+        "refined_from_segments": None if previous is None else int(previous.controls.shape[0]),
+        "segments": segments,
+        "nodes": transcription.M,
+        "tf_h": tf * time_s / 3600.0,
+        "min_altitude_constraint_m": bound,
+        "final_mass_fraction": result.objective,
+        "feasible": result.success,
+        "max_violation": result.max_defect,
+        "start_final_mass_fraction": solution.final_mass_fraction,
+        "start_tf_h": solution.time_of_flight_s / 3600.0,
+        "difference_from_start": result.objective - solution.final_mass_fraction,
+        "start_min_altitude_m": start_min,
+        **check,
+        **stages,
+        "iterations": result.iterations,
+        "slsqp_message": result.message,
+        "seconds": seconds,
+    }
+    return report, result
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m spacegc_envs.expert.direct``: a state-constrained direct landing, as JSON."""
+    import argparse
+    import json
+
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("--scenario", default="67p", help="landing scenario (default 67p)")
+    parser.add_argument(
+        "--start", help="stored solution to start from (default: the scenario's nominal)"
+    )
+    parser.add_argument(
+        "--segments",
+        type=int,
+        nargs="+",
+        default=[60],
+        help="control segments (default 60); several: each grid refined from the previous "
+        "result (each count dividing the next)",
+    )
+    parser.add_argument("--nodes", type=int, default=6, help="shooting nodes (default 6)")
+    parser.add_argument(
+        "--tf-h",
+        type=float,
+        nargs="+",
+        help="time(s) of flight in hours (default: the start's); several: continuation in tf "
+        "(on the last grid), each from the previous feasible result",
+    )
+    parser.add_argument(
+        "--min-altitude-m", type=float, help="altitude bound in m (default: the event level)"
+    )
+    parser.add_argument("--guess", choices=("warm", "naive"), default="warm")
+    parser.add_argument(
+        "--checks", type=int, default=5, help="constraint points per segment (default 5)"
+    )
+    parser.add_argument("--fine", type=int, default=50, help="check samples per segment")
+    parser.add_argument("--maxiter", type=int, default=400, help="SLSQP iterations")
+    parser.add_argument("--json", help="also write the report to this file")
+    args = parser.parse_args(argv)
+    reports, previous = [], None
+    runs = [(n, (args.tf_h or [None])[0]) for n in args.segments]
+    runs += [(args.segments[-1], tf_h) for tf_h in (args.tf_h or [])[1:]]
+    for segments, tf_h in runs:
+        try:
+            report, result = constrained_landing(
+                args.start or args.scenario,
+                segments=segments,
+                nodes=args.nodes,
+                tf_h=tf_h,
+                min_altitude_m=args.min_altitude_m,
+                guess=args.guess,
+                fine=args.fine,
+                maxiter=args.maxiter,
+                checks=args.checks,
+                previous=previous,
+            )
+        except ValueError as exc:
+            parser.exit(2, f"error: {exc}\n")
+        print(json.dumps(report, indent=1), flush=True)
+        reports.append(report)
+        if report["feasible"]:
+            previous = result
+        if args.json:
+            from pathlib import Path
+
+            Path(args.json).write_text(json.dumps(reports, indent=1) + "\n")
+    return 0 if all(r["feasible"] for r in reports) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
