@@ -18,8 +18,10 @@ The paper's networks (3 hidden layers of 32): RL uses softplus hidden and tanh o
 (:meth:`GCNet.for_rl`); BC uses sine (SIREN) hidden layers (:meth:`GCNet.for_bc`). Their sizes are
 2435 parameters (6 inputs, 3 outputs: time-optimal) and 2500 (7 inputs, 4 outputs: mass-optimal).
 
-Softplus is log(1 + exp(z)) in all three (torch's built-in switches to z above its threshold,
-which would differ by up to 2e-9); it is accurate for pre-activations below ~700.
+Softplus is log(1 + exp(z)) in all three: numpy and heyoka evaluate it as written (accurate for
+pre-activations below ~700); torch uses its built-in with the switch to z moved from 20 (a 2e-9
+difference) to 30 (below exp(-30) = 9e-14), because as written exp(z) overflows float32 training
+above z = 88.
 """
 
 from __future__ import annotations
@@ -183,7 +185,9 @@ class GCNet:
 
         class Softplus(nn.Module):
             def forward(self, z):
-                return torch.log1p(torch.exp(z))
+                # Not log1p(exp(z)) as written: in float32 (training) exp overflows above
+                # z = 88 and the gradient becomes NaN. Above 30 the two differ by < 1e-13.
+                return torch.nn.functional.softplus(z, threshold=30.0)
 
         class Sine(nn.Module):
             def __init__(self, frequency: float) -> None:

@@ -100,3 +100,26 @@ def test_hidden_sizes_given_as_a_list_keep_the_definition_hashable():
     env = gym.make("SpaceGC/EarthMars-v0", control_mode="integrated", network=net)
     env.reset(seed=0)
     env.step(env.unwrapped.network_action())
+
+
+def test_softplus_torch_module_trains_in_float32_without_overflow():
+    """Pre-activations above 88 overflow exp in float32: the torch softplus must stay finite
+    there, gradients included (a BC training went NaN at epoch 20 with log1p(exp(z))), and equal
+    the numpy network to 1e-12 in float64."""
+    import torch
+
+    net = GCNet.for_rl(7, 4)
+    flat = net.initial_parameters(3)
+    inputs = np.random.default_rng(0).normal(size=(64, 7)) * 400.0  # pre-activations ~ 1e2
+    module64 = net.torch_module(flat)
+    np.testing.assert_allclose(
+        module64(torch.as_tensor(inputs)).detach().numpy(),
+        net.numpy_forward(inputs, flat),
+        rtol=0,
+        atol=1e-12,
+    )
+    module = net.torch_module(flat).float()
+    out = module(torch.as_tensor(inputs, dtype=torch.float32))
+    out.sum().backward()
+    assert torch.isfinite(out).all()
+    assert all(torch.isfinite(p.grad).all() for p in module.parameters())
