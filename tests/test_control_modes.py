@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import gymnasium as gym
 import numpy as np
@@ -120,11 +119,9 @@ def test_weight_updates_take_effect_without_recompiling_and_match_a_fresh_env():
     _, before, _ = deterministic_episode(env, 5)
 
     builds = integrator_build_count()
-    start = time.perf_counter()
     env.unwrapped.set_network_parameters(new_weights)
-    elapsed = time.perf_counter() - start
-    assert integrator_build_count() == builds  # no new integrator, no compilation
-    assert elapsed < 0.01
+    # The build counter, not a timing: no new integrator, hence no compilation.
+    assert integrator_build_count() == builds
 
     _, after, _ = deterministic_episode(env, 5)
     fresh = gym.make(
