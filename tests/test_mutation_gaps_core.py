@@ -721,9 +721,10 @@ class StandIn(gym.Env):
     observation_space = gym.spaces.Box(-np.inf, np.inf, (7,), np.float64)
     action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float64)
 
-    def __init__(self, scenario, step_s=10.0, start_s=0.0, dtype=np.float64):
+    def __init__(self, scenario, step_s=10.0, start_s=0.0, dtype=np.float64, times=None):
         self.scenario = scenario
         self.step_s = step_s
+        self.times = times  # the clock after each step, if given
         self.start_s = start_s
         self.dtype = dtype
         self.resets = []
@@ -743,7 +744,7 @@ class StandIn(gym.Env):
         return self.observation(), {"time_of_flight_s": self.time_s}
 
     def step(self, action):
-        self.time_s += self.step_s
+        self.time_s = self.times.pop(0) if self.times else self.time_s + self.step_s
         return self.observation(), -1.0, False, False, {"time_of_flight_s": self.time_s}
 
 
@@ -970,8 +971,8 @@ def test_missed_thrust_follows_its_draws(start):
     assert any(expected) and not all(expected)
 
 
-def missed_with_draws(step_s, duration, draws_):
-    base = StandIn(EARTH_MARS, step_s=step_s)
+def missed_with_draws(step_s, duration, draws_, start_s=0.0, times=None):
+    base = StandIn(EARTH_MARS, step_s=step_s, start_s=start_s, times=times)
     env = MissedThrust(base, 0.5, duration)
     env.reset(seed=0)
     env._rng = SimpleNamespace(random=iter(draws_).__next__)  # outage where the draw is < 0.5
@@ -989,6 +990,29 @@ def test_missed_thrust_at_the_end_of_an_outage():
     # A new outage during one extends it to its own start + duration.
     got = missed_with_draws(1.0, 2.0, [0.1, 0.1, 0.9, 0.9, 0.9])
     assert got == [True, True, True, False, False]
+    # The clock starts at the reset's time (100 s): an outage from 100 s for 25 s.
+    assert missed_with_draws(10.0, 25.0, [0.1] + [0.9] * 3, start_s=100.0) == [True] * 3 + [False]
+    # A draw equal to p starts no outage (u < p: probability p for u uniform in [0, 1)).
+    assert missed_with_draws(1.0, 2.0, [0.5, 0.9]) == [False, False]
+
+
+@pytest.mark.parametrize(
+    "duration, start, back",
+    [
+        # The slack is 1e-9 of the outage duration (at least of 1 s): a step starting 2.5e-10
+        # durations before the end has the engine back, one starting 1.5e-9 s before the end
+        # of a 0.8 s outage does not.
+        (8.0, 8.0 - 2e-9, True),
+        (8.0, 8.0 - 1e-8, False),
+        (0.8, 0.8 - 0.5e-9, True),
+        (0.8, 0.8 - 1.5e-9, False),
+        # Exactly at the end minus the slack: back.
+        (8.0, 8.0 - 1e-9 * 8.0, True),
+    ],
+)
+def test_missed_thrust_time_slack(duration, start, back):
+    got = missed_with_draws(1.0, duration, [0.1, 0.9], times=[start, start + 1.0])
+    assert got == [True, not back]
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
@@ -1105,3 +1129,89 @@ def test_thrust_execution_error_checks():
     for _ in range(3):
         env.step(np.zeros(4))
         assert base.actuator[-1][1] == first
+
+
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda e: MissedThrust(e, "often", 1.0), "probability_per_step must be a probability"),
+        (lambda e: MissedThrust(e, 0.1, -1.0), "outage_duration_s must be a finite number >= 0"),
+        (lambda e: InitialConditionError(e, -1.0, 1.0), "position_error_m must be a finite"),
+        (lambda e: InitialConditionError(e, 1.0, -1.0), "velocity_error_m_s must be a finite"),
+        (lambda e: InitialConditionError(e, 1.0, 1.0, -0.1), "mass_error_fraction must be a fi"),
+        (lambda e: OrbitDeterminationError(e, -1.0, 1.0, None), "position_error_m must be a fi"),
+        (lambda e: OrbitDeterminationError(e, 1.0, -1.0, None), "velocity_error_m_s must be a f"),
+        (lambda e: OrbitDeterminationError(e, 1.0, 1.0, 0.0), "period_s must be a positive"),
+        (lambda e: ThrustExecutionError(e, -0.1, None), "thrust_error_fraction must be a fini"),
+        (lambda e: ThrustExecutionError(e, 0.1, -5.0), "period_s must be a positive"),
+    ],
+)
+def test_each_parameter_is_named_in_its_error(make, message):
+    with pytest.raises(ValueError) as excinfo:
+        make(StandIn(EARTH_MARS))
+    assert str(excinfo.value).startswith(message)
+
+
+@pytest.mark.parametrize("kind", ["IC", "ZOH", "OD", "EX"])
+def test_wrappers_pass_seed_and_options_on(kind):
+    base = StandIn(EARTH_MARS)
+    env = {
+        "IC": lambda: InitialConditionError(base, 0.0, 0.0),
+        "ZOH": lambda: MissedThrust(base, 0.1, 1.0),
+        "OD": lambda: OrbitDeterminationError(base, 1.0, 1.0, None),
+        "EX": lambda: ThrustExecutionError(base, 0.1, None),
+    }[kind]()
+    options = {"initial_position_m": [1e11, 0.0, 0.0], "initial_velocity_m_s": [0.0, 3e4, 0.0]}
+    env.reset(seed=5, options=options)
+    seed, passed = base.resets[-1]
+    assert seed == 5
+    assert list(passed["initial_position_m"]) == [1e11, 0.0, 0.0]
+    assert list(passed["initial_velocity_m_s"]) == [0.0, 3e4, 0.0]
+    *_, info = env.step(np.zeros(4))
+    assert info["time_of_flight_s"] == 10.0
+
+
+def test_orbit_determination_draws_are_the_wrappers_own():
+    # The realisation for a seed is that of the wrapper's (seed, class) generator: position
+    # errors first, then velocity errors, redrawn in the same order.
+    env = OrbitDeterminationError(StandIn(EARTH_MARS, step_s=10.0), 1e6, 20.0, period_s=10.0)
+    _, info = env.reset(seed=12)
+    reference = episode_generator(env, 12)
+    for _ in range(3):
+        want = np.concatenate([reference.uniform(-1e6, 1e6, 3), reference.uniform(-20.0, 20.0, 3)])
+        np.testing.assert_array_equal(info["orbit_determination_error"], want)
+        *_, info = env.step(np.zeros(4))
+
+
+def test_thrust_execution_clock_starts_at_the_reset_time():
+    # The reset's time of flight (30 s here) is past the first redraw time (25 s): the first
+    # step redraws; the next redraw is at the first step starting at or after 50 s.
+    base = StandIn(EARTH_MARS, step_s=10.0, start_s=30.0)
+    env = ThrustExecutionError(base, 0.1, period_s=25.0)
+    env.reset(seed=1)
+    reference = episode_generator(env, 1)
+    draws_ = [sample_thrust_error(reference, 0.1) for _ in range(3)]
+    seen = [env.step(np.zeros(4))[-1]["thrust_execution_error"] for _ in range(4)]
+    for got, k in zip(seen, [1, 1, 2, 2], strict=True):  # steps start at 30, 40, 50, 60 s
+        np.testing.assert_array_equal(got, draws_[k])
+
+
+def test_thrust_execution_clock_without_a_reset_time():
+    # An environment whose reset info has no time of flight: the clock starts at 0.
+    class NoClock(StandIn):
+        def reset(self, *, seed=None, options=None):
+            observation, _ = super().reset(seed=seed, options=options)
+            return observation, {}
+
+    env = ThrustExecutionError(NoClock(EARTH_MARS, step_s=0.6), 0.1, period_s=1.0)
+    env.reset(seed=3)
+    reference = episode_generator(env, 3)
+    draws_ = [sample_thrust_error(reference, 0.1) for _ in range(2)]
+    seen = [env.step(np.zeros(4))[-1]["thrust_execution_error"] for _ in range(2)]
+    np.testing.assert_array_equal(seen[0], draws_[0])  # the step starting at 0 s
+    np.testing.assert_array_equal(seen[1], draws_[0])  # at 0.6 s: before the 1 s redraw
+    missed = MissedThrust(NoClock(EARTH_MARS, step_s=0.6), 0.5, 0.9)
+    missed.reset(seed=0)
+    missed._rng = SimpleNamespace(random=iter([0.1, 0.9, 0.9]).__next__)
+    # Outage from 0 s for 0.9 s: the steps starting at 0 and 0.6 s are off, 1.2 s on.
+    assert [missed.step(np.zeros(4))[-1]["missed_thrust"] for _ in range(3)] == [True, True, False]
