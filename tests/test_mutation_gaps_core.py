@@ -1,6 +1,7 @@
 """Tests for faults that the mutation run of the physics core (docs/mutation.md) showed the other
 tests miss: the equations of motion, the integrator's set-up and checks, the event expressions
-and stages, the control modes' parameters, and the uncertainty wrappers.
+and stages, the control modes' parameters, the uncertainty wrappers, and astro's frame changes,
+integrals and input checks.
 
 The heyoka expressions are built here and evaluated with ``heyoka.cfunc`` against numpy forms
 written from the module docs (the textbook vector form of the rotating-frame equations, the coast
@@ -20,6 +21,15 @@ import numpy as np
 import pytest
 
 from spacegc_envs import dynamics
+from spacegc_envs.astro import (
+    inertial_to_rotating,
+    jacobi_integral,
+    orbital_energy,
+    propagate_kepler,
+    propagate_kepler_many,
+    rotating_to_inertial,
+    solve_lambert,
+)
 from spacegc_envs.bodies import load_shipped_model
 from spacegc_envs.dynamics import (
     NonDimensionalConstants,
@@ -633,11 +643,11 @@ def test_integrated_policy_expressions_and_parameters(constants):
     z = numpy_pre_activation(weights, n_in, n_a, state)
     np.testing.assert_allclose(mode.mean_action(np.array(state)), np.tanh(z), rtol=1e-13)
     action = np.array([0.3, -0.7, 0.2, 0.5][:n_a])
-    mode.set_actuator_error(True, (0.01, 0.0, -0.02))
+    mode.set_actuator_error(True, (0.01, 0.03, -0.02))
     mode.apply(action, 1.0)
     np.testing.assert_allclose(np.tanh(ta.pars[:n_a] + z), action, rtol=1e-12)
     assert ta.pars[n_a] == 1.0
-    np.testing.assert_array_equal(ta.pars[n_a + 1 : n_a + 4], [0.01, 0.0, -0.02])
+    np.testing.assert_array_equal(ta.pars[n_a + 1 : n_a + 4], [0.01, 0.03, -0.02])
     # With the pre-activation given, it is used instead of computing it.
     mode.set_actuator_error(False, (0.0, 0.0, 0.0))
     given = [0.25] * n_a
@@ -1215,3 +1225,263 @@ def test_thrust_execution_clock_without_a_reset_time():
     missed._rng = SimpleNamespace(random=iter([0.1, 0.9, 0.9]).__next__)
     # Outage from 0 s for 0.9 s: the steps starting at 0 and 0.6 s are off, 1.2 s on.
     assert [missed.step(np.zeros(4))[-1]["missed_thrust"] for _ in range(3)] == [True, True, False]
+
+
+# -- astro: frame changes, integrals, input checks ---------------------------------------------------
+
+
+def rot_z(angle):
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def frames_reference(r, v, t, omega):
+    """r_in = R(w t) r, v_in = R(w t) (v + W x r), W = (0, 0, w), row by row."""
+    w = np.array([0.0, 0.0, omega])
+    r, v = np.atleast_2d(r), np.atleast_2d(v)
+    t = np.broadcast_to(np.asarray(t, dtype=float), (len(r),))
+    r_in = np.array([rot_z(omega * tk) @ rk for rk, tk in zip(r, t, strict=True)])
+    v_in = np.array(
+        [rot_z(omega * tk) @ (vk + np.cross(w, rk)) for rk, vk, tk in zip(r, v, t, strict=True)]
+    )
+    return r_in, v_in
+
+
+@pytest.mark.parametrize("omega", [0.37, -1.3])
+def test_frame_changes_equal_the_rotation_and_the_transport_term(omega):
+    rng = np.random.default_rng(RNG_SEED)
+    r, v = rng.normal(size=(6, 3)), rng.normal(size=(6, 3))
+    t = rng.uniform(-5.0, 5.0, 6)
+    want_r, want_v = frames_reference(r, v, t, omega)
+    # Arrays of states and times.
+    got_r, got_v = rotating_to_inertial(r, v, t, omega)
+    np.testing.assert_allclose(got_r, want_r, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(got_v, want_v, rtol=0, atol=1e-14)
+    back_r, back_v = inertial_to_rotating(want_r, want_v, t, omega)
+    np.testing.assert_allclose(back_r, r, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(back_v, v, rtol=0, atol=1e-14)
+    # Many states at one time.
+    got_r, got_v = rotating_to_inertial(r, v, t[2], omega)
+    want_r2, want_v2 = frames_reference(r, v, t[2], omega)
+    np.testing.assert_allclose(got_r, want_r2, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(got_v, want_v2, rtol=0, atol=1e-14)
+    back_r, back_v = inertial_to_rotating(want_r2, want_v2, t[2], omega)
+    np.testing.assert_allclose(back_r, r, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(back_v, v, rtol=0, atol=1e-14)
+    for k in range(6):
+        # One state, a float time (the scalar path), a list, an int time, a 0-d array time.
+        for rk, vk, tk in [
+            (r[k], v[k], float(t[k])),
+            (list(r[k]), list(v[k]), float(t[k])),
+            (r[k], v[k], np.array(t[k])),
+        ]:
+            got_r, got_v = rotating_to_inertial(rk, vk, tk, omega)
+            assert got_r.shape == got_v.shape == (3,)
+            np.testing.assert_allclose(got_r, want_r[k], rtol=0, atol=1e-14)
+            np.testing.assert_allclose(got_v, want_v[k], rtol=0, atol=1e-14)
+            back_r, back_v = inertial_to_rotating(want_r[k], want_v[k], tk, omega)
+            np.testing.assert_allclose(back_r, r[k], rtol=0, atol=1e-14)
+            np.testing.assert_allclose(back_v, v[k], rtol=0, atol=1e-14)
+    got_r, got_v = rotating_to_inertial(r[0], v[0], 2, omega)
+    want = frames_reference(r[0], v[0], 2.0, omega)
+    np.testing.assert_allclose(got_r, want[0][0], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(got_v, want[1][0], rtol=0, atol=1e-14)
+
+
+def test_frame_changes_refuse_bad_shapes_and_values():
+    good = np.zeros((4, 3))
+    cases = [
+        (
+            np.zeros(4),
+            np.zeros(4),
+            0.0,
+            "r and v must both have shape (3,) or (N, 3), got (4,), (4,)",
+        ),
+        (
+            good,
+            np.zeros((3, 3)),
+            0.0,
+            "r and v must both have shape (3,) or (N, 3), got (4, 3), (3, 3)",
+        ),
+        (
+            np.zeros((2, 4, 3)),
+            np.zeros((2, 4, 3)),
+            0.0,
+            "r and v must both have shape (3,) or (N, 3), got (2, 4, 3), (2, 4, 3)",
+        ),
+        (
+            good,
+            good,
+            np.zeros((4, 1)),
+            "t must be a scalar or of shape (N,), got (4, 1) for r (4, 3)",
+        ),
+        (good, good, np.zeros(3), "t must be a scalar or of shape (N,), got (3,) for r (4, 3)"),
+        (
+            np.zeros(3),
+            np.zeros(3),
+            np.zeros(3),
+            "t must be a scalar or of shape (N,), got (3,) for r (3,)",
+        ),
+    ]
+    for r, v, t, message in cases:
+        for function in (rotating_to_inertial, inertial_to_rotating):
+            with pytest.raises(ValueError) as excinfo:
+                function(r, v, t, 0.5)
+            assert str(excinfo.value) == message
+    with pytest.raises(ValueError) as excinfo:
+        rotating_to_inertial([1.0, math.nan, 0.0], [0.0, 0.0, 0.0], 1.0, 0.5)
+    assert str(excinfo.value) == "r_rot must be finite, got [1.0, nan, 0.0]"
+    with pytest.raises(ValueError) as excinfo:
+        rotating_to_inertial([1.0, 0.0, 0.0], [0.0, math.inf, 0.0], 1.0, 0.5)
+    assert str(excinfo.value) == "v_rot must be finite, got [0.0, inf, 0.0]"
+
+
+def test_orbital_energy_and_jacobi_integral_formulas():
+    rng = np.random.default_rng(RNG_SEED)
+    r, v = rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
+    mu, omega = 2.5, 0.4
+    energy = 0.5 * np.sum(v**2, axis=1) - mu / np.linalg.norm(r, axis=1)
+    w_cross_r = np.cross([0.0, 0.0, omega], r)
+    jacobi = energy - 0.5 * np.sum(w_cross_r**2, axis=1)
+    np.testing.assert_allclose(orbital_energy(r, v, mu), energy, rtol=1e-14)
+    np.testing.assert_allclose(jacobi_integral(r, v, mu, omega), jacobi, rtol=1e-14)
+    for k in range(5):
+        e = orbital_energy(r[k], v[k], mu)
+        c = jacobi_integral(list(r[k]), list(v[k]), mu, omega)
+        assert type(e) is float and type(c) is float
+        assert e == pytest.approx(energy[k], rel=1e-14)
+        assert c == pytest.approx(jacobi[k], rel=1e-14)
+
+
+def test_astro_input_checks_name_the_bad_input():
+    def message(call):
+        with pytest.raises(ValueError) as excinfo:
+            call()
+        return str(excinfo.value)
+
+    r, v = [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]
+    assert message(lambda: propagate_kepler(np.ones(4), v, 1.0, 1.0)) == (
+        "r0 must have shape (3,), got (4,)"
+    )
+    assert message(lambda: propagate_kepler(r, 5.0, 1.0, 1.0)) == "v0 must be a 3-vector, got 5.0"
+    assert message(lambda: propagate_kepler(r, [1.0, 2.0], 1.0, 1.0)) == (
+        "v0 must be a 3-vector, got [1.0, 2.0]"
+    )
+    assert message(lambda: propagate_kepler(np.array([1.0, np.nan, 0.0]), v, 1.0, 1.0)) == (
+        "r0 must be finite, got [1.0, nan, 0.0]"
+    )
+    assert message(lambda: propagate_kepler(r, [0, 0, math.inf], 1.0, 1.0)) == (
+        "v0 must be finite, got [0.0, 0.0, inf]"
+    )
+    for mu in (0.0, -1.0, math.nan, math.inf):
+        assert message(lambda mu=mu: propagate_kepler(r, v, 1.0, mu)) == (
+            f"mu must be finite and > 0, got {float(mu)}"
+        )
+    assert message(lambda: propagate_kepler(r, v, math.nan, 1.0)) == "dt must be finite, got nan"
+    assert message(lambda: propagate_kepler([0, 0, 0], v, 1.0, 1.0)) == "r0 must be non-zero"
+    assert message(lambda: propagate_kepler_many(r, v, np.zeros((2, 2)), 1.0)) == (
+        "dts must be 1-D, got shape (2, 2)"
+    )
+    assert message(lambda: propagate_kepler_many(r, v, [0.0, math.inf], 1.0)) == (
+        "dts must be finite"
+    )
+    assert message(lambda: propagate_kepler_many(r, v, [1.0], 0.0)) == (
+        "mu must be finite and > 0, got 0.0"
+    )
+    assert message(lambda: propagate_kepler_many(np.ones(2), v, [1.0], 1.0)) == (
+        "r0 must have shape (3,), got (2,)"
+    )
+    assert message(lambda: propagate_kepler_many(r, np.ones(2), [1.0], 1.0)) == (
+        "v0 must have shape (3,), got (2,)"
+    )
+    r2 = [0.0, 1.0, 0.0]
+    assert message(lambda: solve_lambert(r, r2, math.inf, 1.0)) == "tof must be finite, got inf"
+    assert message(lambda: solve_lambert(r, r2, 0.0, 1.0)) == "tof must be > 0, got 0.0"
+    assert message(lambda: solve_lambert(r, r2, 1.0, -2.0)) == "mu must be finite and > 0, got -2.0"
+    assert message(lambda: solve_lambert(np.ones(2), r2, 1.0, 1.0)) == (
+        "r1 must have shape (3,), got (2,)"
+    )
+    assert message(lambda: solve_lambert(r, np.ones(2), 1.0, 1.0)) == (
+        "r2 must have shape (3,), got (2,)"
+    )
+    assert message(lambda: solve_lambert(r, r2, 1.0, 1.0, plane_normal=[0, 0, 0])) == (
+        "plane_normal must be non-zero"
+    )
+    assert message(lambda: solve_lambert(r, r2, 1.0, 1.0, plane_normal=np.ones(2))) == (
+        "plane_normal must have shape (3,), got (2,)"
+    )
+    for bad in (-1, 1.5):
+        assert message(lambda bad=bad: solve_lambert(r, r2, 1.0, 1.0, max_revolutions=bad)) == (
+            f"max_revolutions must be a non-negative integer, got {bad}"
+        )
+
+
+def test_propagation_returns_arrays_and_the_same_state_for_zero_time():
+    r, v = propagate_kepler([1, 0, 0], [0, 1, 0], 0.0, 1)
+    assert type(r) is np.ndarray and type(v) is np.ndarray
+    np.testing.assert_array_equal(r, [1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(v, [0.0, 1.0, 0.0])
+    # A circular orbit (mu = 4, radius 2, speed sqrt(2)): a quarter period is pi / 2 * sqrt(2).
+    quarter = 0.5 * math.pi * math.sqrt(8.0 / 4.0)
+    r, v = propagate_kepler([2, 0, 0], [0, math.sqrt(2.0), 0], quarter, 4)
+    np.testing.assert_allclose(r, [0.0, 2.0, 0.0], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(v, [-math.sqrt(2.0), 0.0, 0.0], rtol=0, atol=1e-14)
+    # Many times: one time, an empty list, and a hyperbola (the scalar path) are the scalar
+    # propagation bit for bit; an ellipse (the compiled path) agrees to 1e-12.
+    for r0, v0, times in [
+        ([1.0, 0.1, 0.0], [0.0, 1.1, 0.1], [0.7]),
+        ([1.0, 0.1, 0.0], [0.0, 1.6, 0.1], [0.3, -0.4, 2.0]),
+        ([1.0, 0.1, 0.0], [0.0, 1.1, 0.1], [0.3, -0.4, 2.0, 7.5]),
+    ]:
+        rs, vs = propagate_kepler_many(r0, v0, times, 1.0)
+        assert rs.shape == vs.shape == (len(times), 3)
+        for k, t in enumerate(times):
+            r1, v1 = propagate_kepler(r0, v0, t, 1.0)
+            if len(times) < 4:
+                np.testing.assert_array_equal(rs[k], r1)
+                np.testing.assert_array_equal(vs[k], v1)
+            else:
+                np.testing.assert_allclose(rs[k], r1, rtol=1e-12)
+                np.testing.assert_allclose(vs[k], v1, rtol=1e-12)
+    rs, vs = propagate_kepler_many([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [], 1.0)
+    assert rs.shape == vs.shape == (0, 3)
+
+
+def test_lambert_sense_of_motion_and_plane_normal():
+    r1, r2 = [1.0, 0.0, 0.0], [0.0, 1.5, 0.3]
+    ((v1, v2),) = solve_lambert(r1, r2, 2.0, 1.0)
+    assert np.cross(r1, v1)[2] > 0.0  # prograde by default
+    ((w1, w2),) = solve_lambert(r1, r2, 2.0, 1.0, prograde=False)
+    assert np.cross(r1, w1)[2] < 0.0
+    # A plane normal overrides prograde, and only its direction counts.
+    ((p1, p2),) = solve_lambert(r1, r2, 2.0, 1.0, prograde=True, plane_normal=[0.0, 0.0, -7.0])
+    np.testing.assert_allclose(p1, w1, rtol=1e-14)
+    np.testing.assert_allclose(p2, w2, rtol=1e-14)
+    ((p1, p2),) = solve_lambert(r1, r2, 2.0, 1.0, prograde=False, plane_normal=(0, 0, 1))
+    np.testing.assert_allclose(p1, v1, rtol=1e-14)
+    np.testing.assert_allclose(p2, v2, rtol=1e-14)
+    # Each arc reaches r2 with its v2 after the time of flight (a Taylor integration).
+    for a, b in [(v1, v2), (w1, w2)]:
+        end_r, end_v = two_body_integration(r1, a, 2.0)
+        np.testing.assert_allclose(end_r, r2, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(end_v, b, rtol=0, atol=1e-12)
+    # Revolutions: 1 + 2 n arcs when the time allows n; max_revolutions may be a whole float.
+    many = solve_lambert(r1, r2, 30.0, 1.0, max_revolutions=1.0)
+    assert len(many) == 3
+    for a, b in many:
+        assert type(a) is np.ndarray and type(b) is np.ndarray
+        end_r, end_v = two_body_integration(r1, a, 30.0)
+        np.testing.assert_allclose(end_r, r2, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(end_v, b, rtol=0, atol=1e-10)
+
+
+def two_body_integration(r, v, duration):
+    x, y, z, vx, vy, vz = hy.make_vars("x", "y", "z", "vx", "vy", "vz")
+    r3 = hy.sum([x * x, y * y, z * z]) ** -1.5
+    ta = hy.taylor_adaptive(
+        [(x, vx), (y, vy), (z, vz), (vx, -x * r3), (vy, -y * r3), (vz, -z * r3)],
+        [*r, *v],
+        compact_mode=True,
+    )
+    ta.propagate_until(duration)
+    return ta.state[:3].copy(), ta.state[3:].copy()
