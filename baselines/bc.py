@@ -219,6 +219,21 @@ def fold_input_normalisation(
     return flat
 
 
+def unfold_input_normalisation(
+    network: GCNet, flat: np.ndarray, mean: np.ndarray, std: np.ndarray
+) -> np.ndarray:
+    """The inverse of :func:`fold_input_normalisation`: the parameters of the network on
+    standardised inputs, W_0 = W_0' std, b_0 = b_0' + W_0' mean (to fine-tune a saved network in
+    the coordinates it was trained in)."""
+    flat = network.validate_parameters(flat).copy()
+    n_in, n_out = network.layer_shapes[0]
+    weights = flat[: n_in * n_out].reshape(n_out, n_in)
+    bias = flat[n_in * n_out : n_in * n_out + n_out]
+    flat[n_in * n_out : n_in * n_out + n_out] = bias + weights @ mean
+    flat[: n_in * n_out] = (weights * std[None, :]).ravel()
+    return flat
+
+
 def input_noise(recipe: dict, n_inputs: int, std: np.ndarray) -> torch.Tensor | None:
     """Half-widths of the training-input noise in standardised units, or None without one.
 
@@ -251,21 +266,39 @@ def perturb_inputs(inputs: torch.Tensor, half_width: torch.Tensor, fraction: flo
     return inputs + rows * errors
 
 
-def train(dataset, network: GCNet, recipe: dict, log=print) -> dict:
-    """Train on ``dataset`` by ``recipe``; returns the folded flat parameters and a summary."""
+def train(
+    dataset,
+    network: GCNet,
+    recipe: dict,
+    log=print,
+    initial: np.ndarray | None = None,
+    statistics: tuple[np.ndarray, np.ndarray] | None = None,
+) -> dict:
+    """Train on ``dataset`` by ``recipe``; returns the folded flat parameters and a summary.
+
+    ``initial``: start from these (folded, as saved) parameters instead of a fresh network, and
+    ``statistics``: standardise the inputs with this (mean, std), e.g. those of the card of the
+    network being fine-tuned, instead of the training data's."""
     spec = recipe["training"]
     seed, epochs = int(spec["seed"]), int(spec["epochs"])
     lr, batch_size = float(spec["lr"]), int(spec.get("batch_size", 4096))
     schedule = spec.get("schedule", "plateau")
     torch.manual_seed(seed)
-    module = network.torch_module(network.initial_parameters(seed)).float()
     n_valid = max(1, round(len(dataset) * float(spec.get("validation_fraction", 0.2))))
     # The split of torch.utils.data.random_split with this generator.
     indices = torch.randperm(len(dataset), generator=torch.Generator().manual_seed(seed))
     train_indices, valid_indices = indices[: len(dataset) - n_valid], indices[-n_valid:]
-    mean, std = input_statistics(
-        dataset.states[train_indices], recipe["network"].get("input_normalisation", True)
-    )
+    if statistics is None:
+        mean, std = input_statistics(
+            dataset.states[train_indices], recipe["network"].get("input_normalisation", True)
+        )
+    else:
+        mean, std = (np.asarray(a, dtype=float) for a in statistics)
+    if initial is None:
+        start_parameters = network.initial_parameters(seed)
+    else:
+        start_parameters = unfold_input_normalisation(network, initial, mean, std)
+    module = network.torch_module(start_parameters).float()
     states = ((dataset.states.double() - torch.from_numpy(mean)) / torch.from_numpy(std)).float()
     targets = dataset.targets
     valid_x, valid_y = states[valid_indices], targets[valid_indices]

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -73,6 +74,38 @@ def test_zemzev_reference_policy_on_earth_mars(zemzev_serial):
         assert zemzev_serial.convergence_percent(kind) == (100.0, 0.0)
     # The nominal trajectory is the ZOH one at the preset's 1-day interval.
     assert len(nominal.trajectory) == nominal.steps + 1
+
+
+def test_trajectories_are_kept_for_the_kinds_asked(zemzev_serial):
+    # Default (True): the nominal and IC kinds only, for the bundle plots.
+    assert [r.kind for r in zemzev_serial.results if r.trajectory is not None] == ["nominal"] + [
+        "IC"
+    ] * 3
+    result = evaluate(
+        COAST,
+        "earth_mars",
+        kinds=("OD", "EX"),
+        samples=1,
+        processes=1,
+        progress=False,
+        record_trajectories=("od",),
+    )
+    od, ex = result.results
+    assert (od.kind, ex.kind) == ("OD", "EX") and ex.trajectory is None
+    # The true states (below the orbit-determination error): the coast from the nominal start.
+    assert len(od.trajectory) == od.steps + 1
+    start, _ = gym.make("SpaceGC/EarthMars-v0", action_interval_s=DAY_S).reset(seed=0)
+    np.testing.assert_array_equal(od.trajectory[0], np.asarray(start, dtype=np.float32))
+    none = evaluate(
+        COAST,
+        "earth_mars",
+        kinds=("IC",),
+        samples=1,
+        processes=1,
+        progress=False,
+        record_trajectories=False,
+    )
+    assert none.results[0].trajectory is None
 
 
 def test_known_policy_gives_the_expected_table():

@@ -129,7 +129,8 @@ class RunConfig:
     env_kwargs: dict[str, Any]
     presets: UncertaintyPresets
     policy: PolicySpec
-    record_trajectories: bool = True
+    # Kinds whose episodes keep their true-state trajectories (SampleResult.trajectory).
+    trajectory_kinds: tuple[str, ...] = TRAJECTORY_KINDS
     # Kinds flown with the policy's network inside the equations of motion.
     integrated_kinds: tuple[str, ...] = ()
 
@@ -217,7 +218,7 @@ def run_sample(config: RunConfig, kind: str, sample: int, seed: int) -> SampleRe
         total += float(reward)
         if terminated or truncated:
             break
-    keep = config.record_trajectories and kind in TRAJECTORY_KINDS
+    keep = kind in config.trajectory_kinds
     return SampleResult(
         kind=kind,
         sample=sample,
@@ -298,7 +299,7 @@ def evaluate(
     presets: UncertaintyPresets | None = None,
     env_kwargs: dict[str, Any] | None = None,
     progress: bool = True,
-    record_trajectories: bool = True,
+    record_trajectories: bool | Sequence[str] = True,
     reference_time_of_flight_s: float | None = None,
     reference_final_mass_fraction: float | None = None,
     start_method: str = "spawn",
@@ -312,7 +313,9 @@ def evaluate(
     (``"zemzev"``, a callable on observations, an SB3 model or ``.zip``, a PolicySpec). ``samples``
     per uncertainty kind (the nominal case is one episode); ``processes`` (default: the CPU count,
     at most the number of chunks; 1 runs in this process); ``presets`` default to the paper's;
-    ``env_kwargs`` go to ``gymnasium.make``. The reference optimum defaults to the scenario's
+    ``env_kwargs`` go to ``gymnasium.make``. ``record_trajectories``: keep the true-state
+    trajectories of the kinds in :data:`TRAJECTORY_KINDS` (True), of none (False), or of the kinds
+    given (e.g. every kind, for expert relabelling). The reference optimum defaults to the scenario's
     ``reference_*`` fields. ``start_method`` of the worker processes: "spawn" (default) or
     "forkserver"; "fork" is refused (forking a process that has JIT-compiled heyoka code is unsafe).
     ``integrated_kinds``: kinds a G&CNET policy flies inside the equations of motion (see the module
@@ -359,7 +362,11 @@ def evaluate(
     if action_interval_s is not None:
         env_kwargs["action_interval_s"] = float(action_interval_s)
     env_kwargs.setdefault("action_interval_s", presets.evaluation_action_interval_s)
-    config = RunConfig(env_id, env_kwargs, presets, spec, record_trajectories, integrated_kinds)
+    if isinstance(record_trajectories, bool):
+        trajectory_kinds = TRAJECTORY_KINDS if record_trajectories else ()
+    else:
+        trajectory_kinds = normalise_kinds(record_trajectories)
+    config = RunConfig(env_id, env_kwargs, presets, spec, trajectory_kinds, integrated_kinds)
     if sample_seeds is None:
 
         def sample_seeds(kind: str, i: int) -> int:

@@ -1,0 +1,445 @@
+"""Expert relabelling (DAgger) of a behavioural-cloning G&CNET: fly it, re-solve where it went,
+retrain.
+
+    python baselines/dagger.py --scenario psyche --out runs/dagger_psyche      # from the shipped BC
+    python baselines/dagger.py --init runs/bc/gcnet.npz --scenario psyche      # from another network
+    python baselines/dagger.py --quick                                         # the pipeline, small
+
+Cloning optimal examples teaches the network the optimal action along the examples' tube; flown,
+its small errors take it out of the tube, where it has seen nothing (the distribution shift that
+the paper names as BC's weakness and leaves to future work). DAgger (Ross, Gordon and Bagnell,
+2011) adds expert labels where the network actually goes. Each round:
+
+1. **Fly** the current network under the paper's uncertainty kinds (``--kinds``, default IC, ZOH,
+   OD, EX) as the benchmark protocol flies them (IC inside the dynamics, the others in
+   zero-order hold at the preset's action interval), on training seeds only (below 2**30, so
+   never the protocol's dev or test episodes), ``--episodes`` per kind.
+2. **Pick states**: the true states (not the orbit-determination estimates) at ``--states``
+   evenly spaced steps of each episode, its start included, while the time flown is below ``--time-fraction`` of the
+   nominal time of flight (an episode that strays far is cut there too: a visited state farther
+   than ``--max-distance`` initial-condition boxes from every known extremal point is dropped).
+3. **Solve** the free-final-time optimal control problem from each state (indirect shooting with
+   H = 0 at the stored solution's smoothing; :class:`~spacegc_envs.expert.shooting.Shooter`).
+   Warm start: the nearest point, in the network's standardised inputs, of every extremal known
+   so far (the nominal's and each relabelled one's, densely along their arcs: a point of an
+   extremal is the start of its own tail, with its costates and time to go), then continuation in
+   the initial state from that point to the visited one, halving the step where a solve fails.
+4. **Label**: each new extremal is sampled along its whole arc (``--samples`` jittered times):
+   states, optimal throttle and thrust direction, as the BGOE data. Arcs that pass below the
+   surface (landings) are dropped.
+5. **Retrain**: the network is fine-tuned from its current weights on the original BGOE data
+   (the recipe's, regenerated) plus every relabelled example so far (aggregated, as DAgger does;
+   repeated so that they make up ``--relabelled-share`` of each epoch), with the standardisation
+   of the network being fine-tuned kept fixed.
+6. **Score** the round on the protocol's dev split (``--dev-samples`` per kind; the test split is
+   left for the final record).
+
+Only scenarios whose target is fixed in their frame (Psyche, 67P) can be re-solved with a free
+final time from any state; the others are refused. Writes under ``--out``: ``round_K/gcnet.npz``
+and ``round_K/card.json`` per round, ``history.json`` (every round's counts, wall times and dev
+results) and the relabelled examples (``relabelled.npz``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shlex
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bc
+
+import spacegc_envs  # noqa: F401  (registration)
+from spacegc_envs.evaluation.policies import GCNetPolicy
+from spacegc_envs.evaluation.protocol import CURRENT_PROTOCOL, TRAINING_SEED_LIMIT
+from spacegc_envs.evaluation.runner import evaluate
+from spacegc_envs.expert.bgoe import Bundle, generate, ic_box, torch_dataset
+from spacegc_envs.expert.shooting import Shooter
+from spacegc_envs.expert.solutions import load_solution, propagate_solution
+from spacegc_envs.gcnet import load_gcnet, save_gcnet
+from spacegc_envs.policies import load as load_policy
+from spacegc_envs.scenarios import ENV_IDS, SurfaceEvent, get_scenario
+from spacegc_envs.wrappers.presets import UNCERTAINTY_KINDS
+
+QUICK = {"episodes": 2, "states": 2, "rounds": 1, "count": 20, "epochs": 2, "dev_samples": 2}
+# Seeds of round r, kind k, episode i: ROUND_SEED_STRIDE r + KIND_SEED_STRIDE k + i (< 2**30).
+ROUND_SEED_STRIDE = 10_000_000
+KIND_SEED_STRIDE = 100_000
+# Extremal points kept per arc for the warm-start library.
+LIBRARY_POINTS_PER_ARC = 50
+
+
+class ExtremalLibrary:
+    """Points (state, costates, time to go) of known extremals, searched in standardised inputs."""
+
+    def __init__(self, n: int, scale: np.ndarray) -> None:
+        self.n, self.scale = n, np.asarray(scale, dtype=float)
+        self.states = np.empty((0, n))
+        self.costates = np.empty((0, n))
+        self.time_to_go = np.empty(0)
+
+    def add_arc(self, t: np.ndarray, z: np.ndarray, tf: float) -> None:
+        """Add the points of an extremal sampled at times ``t`` (z: (len(t), 2n)), tf its end."""
+        n = self.n
+        self.states = np.vstack([self.states, z[:, :n]])
+        self.costates = np.vstack([self.costates, z[:, n:]])
+        self.time_to_go = np.concatenate([self.time_to_go, tf - t])
+
+    def nearest(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """(state, costates, time to go, distance in standardised units) of the nearest point."""
+        d = np.linalg.norm((self.states - state) / self.scale, axis=1)
+        k = int(np.argmin(d))
+        return self.states[k], self.costates[k], float(self.time_to_go[k]), float(d[k])
+
+
+def solve_from(
+    shooter: Shooter,
+    start: tuple[np.ndarray, np.ndarray, float],
+    state: np.ndarray,
+    epsilon: float,
+    min_step: float = 1.0 / 64,
+):
+    """The free-time extremal from ``state`` by continuation from the known extremal point
+    ``start`` = (state, costates, time to go); None where the continuation stalls."""
+    x_a, lam, tf = start
+    guess = np.append(lam / shooter.scale, tf)
+    s, step, result = 0.0, 1.0, None
+    while s < 1.0:
+        trial = min(1.0, s + step)
+        shooter.x0 = x_a + trial * (state - x_a)
+        r = shooter.solve(guess, epsilon, tol=1e-9, maxfev=60)
+        if r.success and r.tf > 0:
+            s, result = trial, r
+            guess = np.append(r.costates0 / shooter.scale, r.tf)
+            step *= 2.0
+        else:
+            step /= 2.0
+            if step < min_step:
+                return None
+    return result
+
+
+def label_arc(problem, integrator, state, result, samples: int, rng, altitude=None):
+    """(times, z, throttle, direction) along the extremal of ``result`` from ``state``, sampled
+    at jittered times, or None if it fails or passes below the surface."""
+    tf = result.tf
+    # Even grid with each interior point moved within its cell: switches between grid times are
+    # sampled too (as the BGOE generator does).
+    grid = np.linspace(0.0, tf, samples)
+    cell = tf / (samples - 1)
+    grid[1:-1] += rng.uniform(-0.5, 0.5, samples - 2) * cell
+    integrator.time = 0.0
+    integrator.state[:] = np.concatenate([state, result.costates0])
+    integrator.pars[0] = result.epsilon
+    out = integrator.propagate_grid(grid)
+    z = out[-1]
+    if len(z) != samples or not np.all(np.isfinite(z)):
+        return None
+    if altitude is not None:
+        h = np.asarray(altitude(z[:-1, :3] * problem.scenario.units.length_m), dtype=float)
+        if np.any(h <= -1.0):
+            return None
+    ev = problem.evaluate(z, result.epsilon, with_rhs=False)
+    return grid, z, ev["throttle"], ev["direction"]
+
+
+def fly(path: Path, env_id: str, kinds, episodes: int, round_index: int):
+    """Episodes of the network at ``path`` under ``kinds`` on training seeds, trajectories kept."""
+
+    def seeds(kind: str, i: int) -> int:
+        seed = ROUND_SEED_STRIDE * round_index + KIND_SEED_STRIDE * (kinds.index(kind) + 1) + i
+        assert seed < TRAINING_SEED_LIMIT
+        return seed
+
+    return evaluate(
+        GCNetPolicy(str(path)),
+        env_id,
+        kinds=kinds,
+        samples=episodes,
+        processes=1,
+        progress=False,
+        record_trajectories=kinds,
+        integrated_kinds=CURRENT_PROTOCOL.integrated_kinds,
+        sample_seeds=seeds,
+    )
+
+
+def dev_score(path: Path, env_id: str, samples: int) -> dict:
+    """r / x converged in % per kind on the protocol's dev split (the nominal: one episode)."""
+    result = evaluate(
+        GCNetPolicy(str(path)),
+        env_id,
+        kinds=CURRENT_PROTOCOL.kinds,
+        samples=samples,
+        processes=1,
+        progress=False,
+        record_trajectories=False,
+        integrated_kinds=CURRENT_PROTOCOL.integrated_kinds,
+        sample_seeds=lambda kind, i: CURRENT_PROTOCOL.seed("dev", kind, i),
+    )
+    score = {}
+    for kind in result.kinds:
+        runs = result.of_kind(kind)
+        score[kind] = {
+            "r": 100.0 * np.mean([r.converged_position for r in runs]),
+            "x": 100.0 * np.mean([r.converged for r in runs]),
+            "median_position_error_m": float(np.median([r.position_error_m for r in runs])),
+            "median_velocity_error_m_s": float(np.median([r.velocity_error_m_s for r in runs])),
+        }
+    return score
+
+
+def visited_states(result, states_per_episode: int, time_limit: float, units) -> list:
+    """(kind, seed, state) picked along each episode's true-state trajectory."""
+    picked = []
+    for run in result.results:
+        trajectory = np.asarray(run.trajectory, dtype=float)
+        steps = len(trajectory)
+        dt = run.time_of_flight_s / max(1, steps - 1) / units.time_s
+        usable = min(steps - 1, int(time_limit / dt))
+        if usable < 1:
+            continue
+        # The start is included: under IC it is the perturbed start itself.
+        for k in np.unique(np.linspace(0, usable, states_per_episode).astype(int)):
+            picked.append((run.kind, run.seed, trajectory[k]))
+    return picked
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default="psyche", help="psyche or 67p")
+    parser.add_argument(
+        "--init", type=Path, default=None, help="gcnet.npz to start from (default: shipped BC)"
+    )
+    parser.add_argument("--card", type=Path, default=None, help="its card.json (input statistics)")
+    parser.add_argument("--data", type=Path, default=None, help="the original BGOE dataset")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--kinds", nargs="+", default=list(UNCERTAINTY_KINDS))
+    parser.add_argument("--episodes", type=int, default=25, help="episodes per kind and round")
+    parser.add_argument("--states", type=int, default=8, help="states picked per episode")
+    parser.add_argument("--time-fraction", type=float, default=0.9)
+    parser.add_argument("--max-distance", type=float, default=50.0)
+    parser.add_argument("--samples", type=int, default=100, help="labels per relabelled arc")
+    parser.add_argument("--relabelled-share", type=float, default=0.3)
+    parser.add_argument("--epochs", type=int, default=20, help="fine-tuning epochs per round")
+    parser.add_argument("--lr", type=float, default=2e-4)
+    parser.add_argument("--count", type=int, default=None, help="BGOE trajectories per bundle")
+    parser.add_argument("--dev-samples", type=int, default=30)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", type=Path, default=Path("runs/dagger"))
+    parser.add_argument("--quick", action="store_true", help="a tiny run of the whole pipeline")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.episodes, args.states, args.rounds = QUICK["episodes"], QUICK["states"], 1
+        args.count, args.epochs = QUICK["count"], QUICK["epochs"]
+        args.dev_samples = QUICK["dev_samples"]
+    scenario = get_scenario(args.scenario)
+    name = scenario.name
+    if scenario.target_motion != "fixed" or scenario.objective != "mass":
+        parser.error(
+            f"{name}: relabelling re-solves a free-final-time mass-optimal problem, which needs "
+            f"a target fixed in the frame; scenarios that have one: psyche, 67p"
+        )
+    if args.rounds < 1 or args.episodes < 1 or args.states < 1:
+        parser.error("--rounds, --episodes and --states must be >= 1")
+    if not 0.0 < args.relabelled_share < 1.0:
+        parser.error(f"--relabelled-share must lie in (0, 1), got {args.relabelled_share!r}")
+    kinds = tuple(k.upper() for k in args.kinds)
+    torch.set_num_threads(max(1, args.threads))
+    env_id = ENV_IDS[name]
+    argv = sys.argv[1:] if argv is None else argv
+    command = shlex.join(["python", "baselines/dagger.py", *map(str, argv)])
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    start_wall = time.perf_counter()
+
+    # The network to start from and the standardisation it was trained with.
+    if args.init is None:
+        shipped = load_policy("bc", name)
+        network, parameters, card = shipped.network, shipped.parameters, shipped.card
+    else:
+        network, parameters, _ = load_gcnet(args.init)
+        card_path = args.card or args.init.with_name("card.json")
+        card = json.loads(card_path.read_text())
+    statistics = (
+        np.array(card["training"]["input_mean"]),
+        np.array(card["training"]["input_std"]),
+    )
+    recipe = bc.load_recipe(name)
+    recipe["training"].update({"epochs": args.epochs, "lr": args.lr, "seed": args.seed})
+    recipe["training"]["lr_final"] = args.lr / 10.0
+
+    # The original examples.
+    data = args.data
+    if data is None:
+        data = Path(tempfile.mkdtemp(prefix=f"bgoe_{name}_"))
+        bundles = [Bundle(**b) for b in recipe["data"]["bundles"]]
+        if args.count is not None:
+            bundles = [Bundle(**{**b.__dict__, "count": args.count}) for b in bundles]
+        generate(
+            load_solution(name),
+            data,
+            bundles=tuple(bundles),
+            seed=recipe["data"]["seed"],
+            progress=False,
+            samples=int(recipe["data"].get("samples", 100)),
+            jitter=bool(recipe["data"].get("jitter", False)),
+            box_scale=float(recipe["data"].get("box_scale", 1.0)),
+        )
+    original = torch_dataset(data)
+    print(f"{name}: {len(original)} original examples from {data}", flush=True)
+
+    solution = load_solution(name)
+    problem = solution.problem
+    n = problem.n
+    shooter = Shooter(problem, free_time=True)
+    integrator = problem.integrator()
+    altitude = None
+    if isinstance(scenario.event, SurfaceEvent):
+        from spacegc_envs.expert.surface import altitude_function
+
+        altitude = altitude_function(name)[0]
+    library = ExtremalLibrary(n, statistics[1])
+    t, z = propagate_solution(solution, 1001)
+    library.add_arc(t, z, solution.time_of_flight)
+    box = np.concatenate([np.full(3, ic_box(problem)[0]), np.full(3, ic_box(problem)[1])])
+    rng = np.random.default_rng(args.seed)
+    relabelled = {"state": [], "throttle": [], "direction": []}
+    path = out / "round_0" / "gcnet.npz"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_gcnet(path, network, parameters, {"trained_with": "BC", "scenario": name})
+    history = []
+    score = dev_score(path, env_id, args.dev_samples)
+    history.append({"round": 0, "dev": score, "wall_s": time.perf_counter() - start_wall})
+    print(f"round 0 (start) dev: {json.dumps(score)}", flush=True)
+    for round_index in range(1, args.rounds + 1):
+        tick = time.perf_counter()
+        flown = fly(path, env_id, kinds, args.episodes, round_index)
+        picked = visited_states(
+            flown, args.states, args.time_fraction * solution.time_of_flight, scenario.units
+        )
+        fly_wall = time.perf_counter() - tick
+        tick = time.perf_counter()
+        tally = {"picked": len(picked), "too_far": 0, "failed": 0, "below_surface": 0, "solved": 0}
+        for _kind, _seed, state in picked:
+            nearest = library.nearest(state)
+            far = np.max(np.abs(state[:6] - nearest[0][:6]) / box)
+            if not math.isfinite(far) or far > args.max_distance:
+                tally["too_far"] += 1
+                continue
+            result = solve_from(shooter, nearest[:3], state, solution.epsilon)
+            if result is None:
+                tally["failed"] += 1
+                continue
+            arc = label_arc(problem, integrator, state, result, args.samples, rng, altitude)
+            if arc is None:
+                tally["below_surface"] += 1
+                continue
+            times, arc_z, throttle, direction = arc
+            tally["solved"] += 1
+            relabelled["state"].append(arc_z[:, :n])
+            relabelled["throttle"].append(throttle)
+            relabelled["direction"].append(direction)
+            keep = np.linspace(0, len(times) - 1, min(len(times), LIBRARY_POINTS_PER_ARC))
+            keep = keep.astype(int)
+            library.add_arc(times[keep], arc_z[keep], result.tf)
+        solve_wall = time.perf_counter() - tick
+        tick = time.perf_counter()
+        arrays = {k: np.concatenate(v) if v else np.empty((0,)) for k, v in relabelled.items()}
+        np.savez(out / "relabelled.npz", **arrays)
+        dataset = combined_dataset(original, arrays, args.relabelled_share)
+        trained = bc.train(dataset, network, recipe, initial=parameters, statistics=statistics)
+        parameters = trained.pop("parameters")
+        train_wall = time.perf_counter() - tick
+        path = out / f"round_{round_index}" / "gcnet.npz"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_gcnet(path, network, parameters, {"trained_with": "BC + DAgger", "scenario": name})
+        tick = time.perf_counter()
+        score = dev_score(path, env_id, args.dev_samples)
+        dev_wall = time.perf_counter() - tick
+        flown_rate = {
+            kind: 100.0 * np.mean([r.converged for r in flown.of_kind(kind)]) for kind in kinds
+        }
+        entry = {
+            "round": round_index,
+            "flown_training_seeds_x_percent": flown_rate,
+            "states": tally,
+            "relabelled_examples": len(arrays["state"]),
+            "training": trained,
+            "dev": score,
+            "wall_s": {"fly": fly_wall, "solve": solve_wall, "train": train_wall, "dev": dev_wall},
+        }
+        history.append(entry)
+        card_out = {
+            "format": "spacegc-envs policy card",
+            "format_version": 1,
+            "method": "bc+dagger",
+            "scenario": name,
+            "env_id": env_id,
+            "network_file": path.name,
+            "sha256": bc.sha256(path),
+            "architecture": card["architecture"],
+            "n_parameters": network.n_parameters,
+            "command": command,
+            "git": bc.git_commit(),
+            "started_from": card.get("command"),
+            "seeds": {"dagger": args.seed, "data": recipe["data"]["seed"]},
+            "rounds": history,
+            "training": {**trained, "input_mean": statistics[0].tolist()},
+            "machine": bc.machine(),
+            "wall_time_s": {"total": time.perf_counter() - start_wall},
+            "nominal": bc.fly_nominal(name, network, parameters),
+        }
+        card_out["training"]["input_std"] = statistics[1].tolist()
+        (path.parent / "card.json").write_text(json.dumps(card_out, indent=1) + "\n")
+        (out / "history.json").write_text(json.dumps(history, indent=1) + "\n")
+        print(
+            f"round {round_index}: flown x% {json.dumps(flown_rate)}; states {json.dumps(tally)}; "
+            f"dev {json.dumps(score)}; wall {json.dumps(entry['wall_s'])}",
+            flush=True,
+        )
+
+
+def combined_dataset(original, arrays: dict, share: float):
+    """The original examples plus the relabelled ones, repeated to make up ``share`` of them."""
+
+    class Combined(torch.utils.data.Dataset):
+        def __init__(self, states, targets) -> None:
+            self.states, self.targets = states, targets
+
+        def __len__(self) -> int:
+            return int(self.states.shape[0])
+
+        def __getitem__(self, index):
+            return self.states[index], self.targets[index]
+
+    if not len(arrays["state"]):
+        return original
+    n = original.states.shape[1]
+    states = torch.from_numpy(arrays["state"].reshape(-1, n).astype(np.float32))
+    targets = torch.cat(
+        [
+            torch.from_numpy(arrays["throttle"].reshape(-1, 1).astype(np.float32)),
+            torch.from_numpy(arrays["direction"].reshape(-1, 3).astype(np.float32)),
+        ],
+        dim=1,
+    )
+    repeats = max(1, round(share / (1.0 - share) * len(original) / len(states)))
+    return Combined(
+        torch.cat([original.states, states.repeat(repeats, 1)]),
+        torch.cat([original.targets, targets.repeat(repeats, 1)]),
+    )
+
+
+if __name__ == "__main__":
+    main()

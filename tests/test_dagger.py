@@ -1,0 +1,137 @@
+"""baselines/dagger.py: relabelling from visited states, the unfolded normalisation, a quick run.
+
+The relabelling solver is checked against Bellman's principle of optimality, which it does not
+use: the tail of an optimal trajectory is optimal, so the free-time extremal from a point of one
+(reached by continuation from another extremal's point) must be that trajectory's own tail, with
+its costates and its time to go.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from spacegc_envs.gcnet import GCNet, load_gcnet
+
+torch = pytest.importorskip("torch")
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load(name: str):
+    spec = importlib.util.spec_from_file_location(f"_{name}_under_test", ROOT / "baselines" / name)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def dagger():
+    return load("dagger.py")
+
+
+def test_unfolding_inverts_the_folded_normalisation(dagger):
+    bc = dagger.bc
+    network = GCNet.for_bc(7, 4)
+    rng = np.random.default_rng(3)
+    raw = network.initial_parameters(1)
+    mean, std = rng.normal(size=7), rng.uniform(0.1, 2.0, size=7)
+    folded = bc.fold_input_normalisation(network, raw, mean, std)
+    np.testing.assert_allclose(
+        bc.unfold_input_normalisation(network, folded, mean, std), raw, rtol=1e-12, atol=1e-12
+    )
+    # And the unfolded network on standardised inputs is the folded one on raw inputs.
+    x = rng.normal(size=(5, 7))
+    np.testing.assert_allclose(
+        network.numpy_forward((x - mean) / std, raw),
+        network.numpy_forward(x, folded),
+        rtol=1e-10,
+        atol=1e-12,
+    )
+
+
+def test_relabelling_from_a_point_of_an_extremal_gives_its_tail(dagger):
+    from spacegc_envs.expert.shooting import Shooter
+    from spacegc_envs.expert.solutions import load_solution
+
+    solution = load_solution("psyche")
+    problem, n = solution.problem, solution.problem.n
+    shooter = Shooter(problem, free_time=True)
+    # The free-time extremal from the nominal start, continued from the stored (fixed-time) one.
+    start = (solution.initial_state, solution.initial_costates, solution.time_of_flight)
+    whole = dagger.solve_from(shooter, start, solution.initial_state, solution.epsilon)
+    assert whole is not None and whole.residual < 1e-9
+    integrator = problem.integrator()
+    arc = dagger.label_arc(
+        problem, integrator, solution.initial_state, whole, 11, np.random.default_rng(0)
+    )
+    times, z, throttle, direction = arc
+    assert times[0] == 0.0 and times[-1] == whole.tf and np.all(np.diff(times) > 0)
+    assert np.all((throttle >= 0) & (throttle <= 1))
+    np.testing.assert_allclose(np.linalg.norm(direction, axis=1), 1.0, rtol=1e-9)
+    # The state at 40 % of the flight, reached by continuation from the nominal start.
+    k = 4
+    tail = dagger.solve_from(shooter, start, z[k, :n], solution.epsilon)
+    assert tail is not None
+    assert abs(tail.tf - (whole.tf - times[k])) < 1e-7 * whole.tf
+    np.testing.assert_allclose(
+        tail.costates0, z[k, n:], rtol=1e-5, atol=1e-7 * np.abs(z[k, n:]).max()
+    )
+
+
+def test_visited_states_include_the_start_and_stop_at_the_time_limit(dagger):
+    units = SimpleNamespace(time_s=10.0)
+    trajectory = np.arange(11.0)[:, None] * np.ones((1, 7))  # 11 states, 1 per 10 s
+    run = SimpleNamespace(trajectory=trajectory, time_of_flight_s=100.0, kind="IC", seed=5)
+    picked = dagger.visited_states(SimpleNamespace(results=[run]), 3, time_limit=6.0, units=units)
+    # Steps 0, 3 and 6 (time limit 6 non-dimensional = 60 s = step 6).
+    assert [p[2][0] for p in picked] == [0.0, 3.0, 6.0]
+    assert all(p[:2] == ("IC", 5) for p in picked)
+
+
+def test_a_scenario_without_a_fixed_target_is_refused(dagger, capsys):
+    with pytest.raises(SystemExit):
+        dagger.main(["--scenario", "earth_mars", "--quick"])
+    assert "fixed in the frame" in capsys.readouterr().err
+
+
+def test_dagger_smallest_run(dagger, tmp_path, capsys):
+    dagger.main(
+        [
+            "--rounds",
+            "1",
+            "--count",
+            "20",
+            "--epochs",
+            "2",
+            "--kinds",
+            "EX",
+            "--episodes",
+            "1",
+            "--states",
+            "2",
+            "--dev-samples",
+            "1",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    history = json.loads((tmp_path / "history.json").read_text())
+    assert [entry["round"] for entry in history] == [0, 1]
+    tally = history[1]["states"]
+    assert tally["picked"] == 2
+    assert tally["picked"] == sum(
+        tally[k] for k in ("too_far", "failed", "below_surface", "solved")
+    )
+    # The EX episode starts at the nominal start: that state at least is relabelled.
+    assert tally["solved"] >= 1 and history[1]["relabelled_examples"] == 100 * tally["solved"]
+    network, parameters, _ = load_gcnet(tmp_path / "round_1" / "gcnet.npz")
+    assert network.n_inputs == 7 and np.isfinite(parameters).all()
+    card = json.loads((tmp_path / "round_1" / "card.json").read_text())
+    assert card["method"] == "bc+dagger" and card["nominal"]["outcome"]
+    assert "round 1:" in capsys.readouterr().out
