@@ -227,3 +227,67 @@ def test_command_line_reports_a_bad_value(capsys):
         main(["--scenario", "67p", "--segments", "7", "--nodes", "2"])
     assert stop.value.code == 2
     assert "nodes must be an int >= 1 dividing segments, got 2" in capsys.readouterr().err
+
+
+def test_restoration_pass_makes_an_unfinished_solve_feasible():
+    """Stopped at its iteration limit (3 iterations), SLSQP leaves the constraints violated;
+    the feasibility-restoring pass projects its last iterate onto them, moving m_f by no more
+    than the violation it removed could be worth, and the report counts it as feasible."""
+    _model()
+    from spacegc_envs.expert.direct import FEASIBILITY_TOL, constrained_landing
+
+    args = {"segments": SEGMENTS, "nodes": NODES, "checks": CHECKS, "fine": 20, "maxiter": 3}
+    report, result = constrained_landing("67p", tf_h=12.0, **args)
+    restoration = report["restoration"]
+    assert not report["slsqp_converged"]
+    assert restoration["violation_before"] > FEASIBILITY_TOL  # unfinished
+    assert restoration["kept"] and restoration["violation_after"] <= FEASIBILITY_TOL
+    assert report["feasible"] and result.max_defect == restoration["violation_after"]
+    assert (
+        abs(restoration["final_mass_fraction_after"] - restoration["final_mass_fraction_before"])
+        < 1e-4
+    )
+    raw, _ = constrained_landing("67p", tf_h=12.0, restore=False, **args)
+    assert raw["restoration"] is None and not raw["feasible"]
+    assert raw["max_violation"] == pytest.approx(restoration["violation_before"], rel=1e-9)
+
+
+def test_sweep_is_stored_resumed_and_its_best_written_as_a_direct_solution(tmp_path):
+    """The sweep command (coarse grid): stored with each point's controls, resumed without
+    redoing a tf, its best converged landing written as a direct solution that re-flies (from x0,
+    through the stored controls, by an integrator of its own) to the target."""
+    _model()
+    from spacegc_envs.expert.direct import SWEEP_FORMAT, best_landing, counts_as_landing, main
+    from spacegc_envs.expert.solutions import fly_direct_solution, load_direct_solution
+
+    store = tmp_path / "sweep.json"
+    common = ["--segments", str(SEGMENTS), "--nodes", str(NODES), "--checks", str(CHECKS)]
+    common += ["--fine", "20", "--store", str(store)]
+    main([*common, "--tf-h", "11.3", "11.4"])
+    main(
+        [*common, "--tf-h", "11.3", "11.4", "11.45", "--resume", "--plot", str(tmp_path / "p.png")]
+    )
+    sweep = json.loads(store.read_text())
+    assert sweep["format"] == SWEEP_FORMAT and len(sweep["runs"]) == 2
+    assert [p["tf_h"] for p in sweep["points"]] == pytest.approx([11.3, 11.4, 11.45])  # once each
+    assert (tmp_path / "p.png").stat().st_size > 0
+    for point in sweep["points"]:
+        assert point["converged_landing"] == counts_as_landing(point)
+        assert len(point["solution"]["controls"]) == SEGMENTS
+    best = best_landing(sweep["points"])
+    assert best is not None
+    assert best["final_mass_fraction"] == max(
+        p["final_mass_fraction"] for p in sweep["points"] if p["converged_landing"]
+    )
+    out = tmp_path / "ref.json"
+    assert main([*common, "--write-reference", str(out)]) == 0
+    solution = load_direct_solution(out)
+    assert solution.final_mass_fraction == pytest.approx(best["final_mass_fraction"], abs=1e-15)
+    problem = solution.problem
+    units = problem.scenario.units
+    _, z = fly_direct_solution(solution, samples_per_segment=20)
+    target = problem.target_state(solution.time_of_flight)
+    assert np.linalg.norm(z[-1, :3] - target[:3]) * units.length_m < 1e-3
+    assert np.linalg.norm(z[-1, 3:6] - target[3:6]) * units.velocity_m_s < 1e-5
+    assert z[-1, 6] == pytest.approx(solution.final_mass_fraction, abs=1e-9)
+    assert solution.reflown_check["event_converged"]

@@ -39,7 +39,9 @@ bound on the best m_f (an upper bound on the propellant) of the state-constraine
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import heyoka as hy
 import numpy as np
@@ -47,6 +49,14 @@ from scipy.optimize import minimize
 
 from spacegc_envs.dynamics import equations_of_motion, zoh_control
 from spacegc_envs.expert.pontryagin import Problem
+
+# A transcription counts as feasible when its largest violation (the continuity defects, the
+# rendezvous and, for landings, the altitude bound, all non-dimensional) is at most this. On 67P
+# (length unit 1 km, velocity unit 0.817 m/s, mass unit m0) it is 0.1 mm of position or altitude,
+# 8.2e-8 m/s and 1e-7 m0: 5e4 times inside c_r = 5 m, 6e5 times inside c_v = 0.05 m/s, and below
+# the 60-segment control's discretisation error on m_f (1e-6). Whether SLSQP also met its
+# optimality test is reported apart (``DirectResult.success``).
+FEASIBILITY_TOL = 1e-7
 
 
 @dataclass
@@ -65,6 +75,11 @@ class DirectResult:
     @property
     def final_mass_fraction(self) -> float:
         return float(self.nodes[-1, 6]) if self.nodes.shape[1] == 7 else 1.0
+
+    @property
+    def feasible(self) -> bool:
+        """The violation within :data:`FEASIBILITY_TOL`, whether or not SLSQP stopped optimal."""
+        return bool(self.max_defect <= FEASIBILITY_TOL)
 
 
 class DirectTranscription:
@@ -316,12 +331,21 @@ class DirectTranscription:
         maxiter: int = 400,
         ftol: float = 1e-10,
         energy: bool = False,
+        restore: bool = False,
+        w_start: np.ndarray | None = None,
     ) -> DirectResult:
         """Optimise from an initial guess: node states (N + 1, n), controls (N, 4), tf.
 
         ``energy=True`` (mass cases) minimises sum(sigma_k^2) instead of the propellant: a smooth,
         convex-in-the-control stage that finds the right basin from a naive guess, whose result
         then starts the propellant (m_f) optimisation.
+
+        ``restore=True``: a feasibility-restoring pass. The objective is the squared distance
+        to the guess's decision vector (so m_f moves only as much as the constraints need), the
+        constraints are the same: from a nearly feasible point (an optimisation stopped at its
+        iteration limit) it is a Newton-like projection onto the constraints. ``w_start``: start
+        from this decision vector (e.g. ``last_w``, the previous solve's) instead of packing the
+        guess (packing puts the node variables on the propagated arcs' ends).
         """
         N, n, M = self.N, self.n, self.M
         p = self.problem
@@ -331,7 +355,7 @@ class DirectTranscription:
                 f"got {nodes.shape} and {controls.shape}"
             )
         self._tf = float(tf)
-        w0 = self.pack(nodes, controls, tf)
+        w0 = self.pack(nodes, controls, tf) if w_start is None else np.array(w_start, float)
         cache: dict = {}
 
         def defects(w):
@@ -353,7 +377,13 @@ class DirectTranscription:
 
         if energy and not self.has_throttle:
             raise ValueError("energy=True needs a throttle: a mass case, or fixed_time=True")
-        if self.free_tf:
+        if restore:
+            anchor = w0.copy()
+
+            def objective(w):
+                return 0.5 * float(np.sum((w - anchor) ** 2)), w - anchor
+
+        elif self.free_tf:
 
             def objective(w):
                 return w[-1], np.eye(1, w.size, w.size - 1).ravel()
@@ -428,13 +458,14 @@ class DirectTranscription:
         objective_value = tf_ if p.time_optimal else float(nodes_[-1, 6])
         if energy:
             objective_value = float(result.fun)
+        self.last_w = result.x
         return DirectResult(
             nodes=nodes_,
             controls=controls_,
             tf=tf_,
             objective=objective_value,
             max_defect=max_defect,
-            success=bool(result.success and max_defect < 1e-7),
+            success=bool(result.success and max_defect <= FEASIBILITY_TOL),
             message=str(result.message),
             iterations=int(result.nit),
         )
@@ -760,6 +791,64 @@ def landing_check(transcription, result, level_m: float, fine: int = 50) -> dict
     }
 
 
+def reflight(transcription, result: DirectResult) -> DirectResult:
+    """The result's controls flown once from x0 (no node restarts): the segment boundaries of the
+    trajectory the controls actually give, as a DirectResult (its ``max_defect`` is the flown end's
+    miss of the target, non-dimensional). The transcription's own nodes restart every arc at its
+    node variable; a re-flight carries their defects on, amplified by the dynamics."""
+    problem = transcription.problem
+    n, ta = transcription.n, transcription.ta
+    h = result.tf / transcription.N
+    x = np.asarray(problem.x0, float).copy()
+    states = [x]
+    for control in result.controls:
+        ta.time = 0.0
+        ta.state[:n] = x
+        ta.state[n:] = transcription._var_init
+        ta.pars[:] = control
+        ta.propagate_until(h)
+        x = ta.state[:n].copy()
+        states.append(x)
+    nodes = np.array(states)
+    miss = float(np.max(np.abs(nodes[-1, :6] - problem.target_state(result.tf))))
+    return DirectResult(
+        nodes=nodes,
+        controls=result.controls.copy(),
+        tf=result.tf,
+        objective=float(nodes[-1, 6]) if n == 7 else result.tf,
+        max_defect=miss,
+        success=result.success,
+        message="re-flown from x0",
+        iterations=result.iterations,
+    )
+
+
+REFLOWN_KEYS = (
+    "min_altitude_m",
+    "min_altitude_between_boundaries_m",
+    "terminal_position_error_m",
+    "terminal_velocity_error_m_s",
+    "event_at_target",
+    "event_time_s",
+    "event_distance_to_target_m",
+    "event_speed_m_s",
+    "event_converged",
+)
+
+
+def counts_as_landing(report: dict) -> bool:
+    """A converged landing: feasible (violation <= :data:`FEASIBILITY_TOL`), above the surface
+    model's zero all the way and the event firing within c_r and c_v of the target, on the
+    transcription's arcs and on the re-flight from x0 alike."""
+    return bool(
+        report["feasible"]
+        and report["min_altitude_m"] > 0.0
+        and report["event_converged"]
+        and report["reflown"]["min_altitude_m"] > 0.0
+        and report["reflown"]["event_converged"]
+    )
+
+
 def constrained_landing(
     start="67p",
     segments: int = 60,
@@ -771,6 +860,8 @@ def constrained_landing(
     maxiter: int = 400,
     checks: int = 5,
     previous: DirectResult | None = None,
+    restore: bool = True,
+    restore_maxiter: int = 100,
 ) -> tuple[dict, DirectResult]:
     """A feasible state-constrained direct solution of a landing, and its check.
 
@@ -792,6 +883,14 @@ def constrained_landing(
     the altitude constraint, whose result (checked above ground) starts the constrained solve. ``tf_h``: the time of flight (h; default the start's). ``previous``:
     a direct result to start from instead (continuation in tf: its nodes and controls, the time
     stretched; or refinement: its segments split, when their number divides ``segments``).
+
+    ``restore``: where SLSQP stops short of its optimality test (the iteration limit, or a line
+    search failing), a feasibility-restoring pass follows (``solve(restore=True)``, at most
+    ``restore_maxiter`` iterations, from SLSQP's last iterate), kept if it lowers the violation.
+    The report says whether the result is feasible (violation <= :data:`FEASIBILITY_TOL`),
+    whether SLSQP's optimality test passed (``slsqp_converged``), and checks the result twice: on
+    the transcription's arcs and re-flown from x0 (``reflown``, :func:`reflight`);
+    ``converged_landing`` is :func:`counts_as_landing`.
     """
     import time
 
@@ -868,8 +967,34 @@ def constrained_landing(
             f"its {segments}-segment arcs; start from a trajectory above ground"
         )
     result = transcription.solve(start_nodes, start_controls, tf, maxiter=maxiter)
+    restoration = None
+    if restore and not result.success and result.max_defect < 1e-2:
+        before = result
+        restored = transcription.solve(
+            start_nodes,
+            start_controls,
+            tf,
+            maxiter=restore_maxiter,
+            restore=True,
+            w_start=transcription.last_w,
+        )
+        restoration = {
+            "violation_before": before.max_defect,
+            "final_mass_fraction_before": before.objective,
+            "violation_after": restored.max_defect,
+            "final_mass_fraction_after": restored.objective,
+            "iterations": restored.iterations,
+            "slsqp_message": restored.message,
+            "kept": restored.max_defect < before.max_defect,
+        }
+        if restored.max_defect < before.max_defect:
+            # Feasibility restored; the optimality test is still the optimisation's.
+            restored.success, restored.iterations = False, before.iterations
+            restored.message = f"{before.message} (then restored: {restored.message})"
+            result = restored
     seconds = time.perf_counter() - began
     check = landing_check(transcription, result, level, fine)
+    flown = landing_check(transcription, reflight(transcription, result), level, fine)
     report = {
         "scenario": body,
         "start": name,
@@ -880,27 +1005,204 @@ def constrained_landing(
         "tf_h": tf * time_s / 3600.0,
         "min_altitude_constraint_m": bound,
         "final_mass_fraction": result.objective,
-        "feasible": result.success,
+        "feasible": result.feasible,
+        "feasibility_tolerance": FEASIBILITY_TOL,
+        "slsqp_converged": result.success,
         "max_violation": result.max_defect,
         "start_final_mass_fraction": solution.final_mass_fraction,
         "start_tf_h": solution.time_of_flight_s / 3600.0,
         "difference_from_start": result.objective - solution.final_mass_fraction,
         "start_min_altitude_m": start_min,
         **check,
+        "reflown": {key: flown[key] for key in REFLOWN_KEYS},
         **stages,
         "iterations": result.iterations,
         "slsqp_message": result.message,
+        "restoration": restoration,
         "seconds": seconds,
     }
+    report["converged_landing"] = counts_as_landing(report)
     return report, result
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m spacegc_envs.expert.direct``: a state-constrained direct landing, as JSON."""
-    import argparse
+SWEEP_FORMAT = "spacegc-envs/direct-landing-sweep"
+SWEEP_PATH = Path(__file__).resolve().parent / "families" / "direct_67p.json"
+SWEEP_PLOT = Path(__file__).resolve().parents[2] / "docs" / "67p_direct_sweep.png"
+
+
+def result_to_json(result: DirectResult) -> dict:
+    """What re-flies a direct solution: tf and the controls (x0 is the scenario's), with the
+    transcription's segment-boundary states for checks."""
+    return {
+        "tf": result.tf,
+        "controls": result.controls.tolist(),
+        "nodes": result.nodes.tolist(),
+        "max_violation": result.max_defect,
+        "slsqp_converged": result.success,
+    }
+
+
+def result_from_json(data: dict) -> DirectResult:
+    nodes = np.array(data["nodes"], float)
+    return DirectResult(
+        nodes=nodes,
+        controls=np.array(data["controls"], float),
+        tf=float(data["tf"]),
+        objective=float(nodes[-1, 6]) if nodes.shape[1] == 7 else float(data["tf"]),
+        max_defect=float(data["max_violation"]),
+        success=bool(data["slsqp_converged"]),
+        message="loaded",
+        iterations=0,
+    )
+
+
+def best_landing(points: list[dict]) -> dict | None:
+    """The point of a sweep with the highest m_f among those that count as converged landings."""
+    good = [p for p in points if p["converged_landing"]]
+    return max(good, key=lambda p: p["final_mass_fraction"]) if good else None
+
+
+def write_reference(sweep: dict, out: Path, tf_h: float | None = None, fine: int = 50) -> dict:
+    """The sweep's best converged landing (or its point at ``tf_h``), checked again on the
+    transcription's arcs and re-flown from x0, written as a direct solution file
+    (:class:`~spacegc_envs.expert.solutions.DirectSolution`); returns the re-flown check."""
+    from spacegc_envs.expert.pontryagin import Problem
+    from spacegc_envs.expert.solutions import DirectSolution
+    from spacegc_envs.expert.surface import event_level_m
+
+    if tf_h is None:
+        point = best_landing(sweep["points"])
+        if point is None:
+            raise ValueError("the sweep has no converged landing")
+    else:
+        point = min(sweep["points"], key=lambda p: abs(p["tf_h"] - tf_h))
+        if not point["converged_landing"]:
+            raise ValueError(f"the sweep's point at {point['tf_h']} h is no converged landing")
+    problem = Problem.of(sweep["scenario"])
+    result = result_from_json(point["solution"])
+    transcription = DirectTranscription(
+        problem,
+        point["segments"],
+        nodes=point["nodes"],
+        min_altitude_m=point["min_altitude_constraint_m"],
+        checks=point["constraint_points_per_segment"],
+    )
+    level = event_level_m(problem.scenario.name)
+    check = landing_check(transcription, result, level, fine)
+    flown = landing_check(transcription, reflight(transcription, result), level, fine)
+    solution = DirectSolution(
+        scenario=problem.scenario.name,
+        label="reference: the best converged landing found (state-constrained direct method)",
+        time_of_flight=result.tf,
+        initial_state=np.asarray(problem.x0, float).copy(),
+        controls=result.controls,
+        nodes=result.nodes,
+        max_violation=result.max_defect,
+        transcription={
+            "segments": point["segments"],
+            "shooting_nodes": point["nodes"],
+            "constraint_points_per_segment": point["constraint_points_per_segment"],
+            "min_altitude_constraint_m": point["min_altitude_constraint_m"],
+            "feasibility_tolerance": FEASIBILITY_TOL,
+            "slsqp_converged": point["slsqp_converged"],
+            "iterations": point["iterations"],
+            "slsqp_message": point["slsqp_message"],
+        },
+        landing_check=check,
+        reflown_check=flown,
+        method="state-constrained direct multiple shooting (SLSQP; altitude >= the event level "
+        "at the segment boundaries and inside the segments), continued in tf from the 11.40 h "
+        "extremal (python -m spacegc_envs.expert.direct --store families/direct_67p.json), the "
+        "best point that counts as a converged landing; no costates",
+        notes="a feasible piecewise-constant control, not an extremal: its m_f is achievable "
+        "(a lower bound on the state-constrained optimum, short of it by the discretisation). "
+        "The BGOE bundles need costates and stay on the extremal nominal (67p.json)",
+    )
+    solution.save(out)
+    return flown
+
+
+def plot_sweep(sweep: dict, path: Path = SWEEP_PLOT, family_path: Path | None = None) -> Path:
+    """m_f/m0 against tf (the sweep's points: filled where they count as converged landings;
+    the 0.5-revolution extremals beside them) and the event's miss distance and speed."""
     import json
 
-    parser = argparse.ArgumentParser(description=main.__doc__)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    points = sorted(sweep["points"], key=lambda p: p["tf_h"])
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(8.0, 6.4), dpi=120, sharex=True)
+    family_path = family_path or SWEEP_PATH.parent / "67p_0.5rev.json"
+    tf_all = [p["tf_h"] for p in points]
+    if family_path.exists():
+        family = json.loads(family_path.read_text())
+        lo, hi = min(tf_all) - 0.3, max(tf_all) + 0.3
+        ext = [q for q in family["points"] if lo <= q["tf_h"] <= hi]
+        tf = np.array([q["tf_h"] for q in ext])
+        mf = np.array([q["final_mass_fraction"] for q in ext])
+        good = np.array([q["event_converged"] and q["min_altitude_m"] > 0.0 for q in ext])
+        ax.plot(tf, mf, ":", color="tab:blue", lw=1.0, label="0.5-rev extremals (no constraint)")
+        ax.plot(
+            tf, np.where(good, mf, np.nan), "-", color="tab:blue", lw=3.0,
+            label="0.5-rev extremals: converged landing",
+        )  # fmt: skip
+    for kind, marker, label in (
+        (True, "o", "direct, converged landing (feasible, above ground, event in the radii)"),
+        (False, "x", "direct, not counted"),
+    ):
+        sel = [p for p in points if p["converged_landing"] == kind]
+        if sel:
+            ax.plot(
+                [p["tf_h"] for p in sel], [p["final_mass_fraction"] for p in sel], marker,
+                color="tab:red", mfc="tab:red" if kind else "none", label=label,
+            )  # fmt: skip
+    best = best_landing(points)
+    if best is not None:
+        ax.plot(
+            [best["tf_h"]], [best["final_mass_fraction"]], "k*", ms=12, label="best (reference)"
+        )
+    ax.set_ylabel("m_f / m0")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(
+        f"67P: state-constrained direct landings ({points[0]['segments']} segments), "
+        "continued in tf"
+    )
+    ax2.plot(tf_all, [p["reflown"]["event_distance_to_target_m"] for p in points], "o-",
+             color="tab:red", label="event's distance to the target (m), re-flown")  # fmt: skip
+    ax2.axhline(5.0, color="tab:red", ls="--", lw=0.8, label="c_r = 5 m")
+    ax3 = ax2.twinx()
+    ax3.plot(tf_all, [p["reflown"]["event_speed_m_s"] for p in points], "s-", color="tab:green",
+             mfc="none", label="event's speed (m/s), re-flown")  # fmt: skip
+    ax3.axhline(0.05, color="tab:green", ls="--", lw=0.8, label="c_v = 0.05 m/s")
+    ax2.set_ylabel("distance (m)")
+    ax3.set_ylabel("speed (m/s)")
+    ax2.set_xlabel("time of flight tf (h)")
+    ax2.grid(alpha=0.3)
+    lines = ax2.get_legend_handles_labels()
+    lines3 = ax3.get_legend_handles_labels()
+    ax2.legend(lines[0] + lines3[0], lines[1] + lines3[1], fontsize=7, loc="upper left")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m spacegc_envs.expert.direct``: a state-constrained direct landing, as JSON.
+
+    With ``--store`` the runs form a sweep (continuation in tf), stored with each result's
+    controls (``families/direct_67p.json`` for the committed one) and plotted with ``--plot``;
+    ``--resume`` continues a stored sweep from its last feasible point, skipping the tf it has.
+    """
+    import argparse
+    import json
+    import time
+
+    parser = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="67p", help="landing scenario (default 67p)")
     parser.add_argument(
         "--start", help="stored solution to start from (default: the scenario's nominal)"
@@ -931,10 +1233,67 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fine", type=int, default=50, help="check samples per segment")
     parser.add_argument("--maxiter", type=int, default=400, help="SLSQP iterations")
     parser.add_argument("--json", help="also write the report to this file")
+    parser.add_argument(
+        "--no-restore", action="store_true", help="no feasibility-restoring pass after SLSQP"
+    )
+    parser.add_argument(
+        "--store",
+        help="store the runs as a sweep (reports and controls) in this JSON file (the committed "
+        f"one: {SWEEP_PATH.relative_to(SWEEP_PATH.parents[3])})",
+    )
+    parser.add_argument("--resume", action="store_true", help="continue the --store sweep")
+    parser.add_argument("--plot", help="plot the --store sweep to this PNG (after every run)")
+    parser.add_argument(
+        "--write-reference",
+        metavar="OUT",
+        help="write the --store sweep's best converged landing as a direct solution file "
+        "(solutions/67p_reference.json) and exit",
+    )
     args = parser.parse_args(argv)
+    if args.write_reference:
+        if not args.store:
+            parser.exit(2, "error: --write-reference needs --store (the sweep)\n")
+        sweep = json.loads(Path(args.store).read_text())
+        flown = write_reference(sweep, Path(args.write_reference), fine=args.fine)
+        print(json.dumps(flown, indent=1))
+        if args.plot:
+            plot_sweep(sweep, Path(args.plot))
+        return 0
     reports, previous = [], None
     runs = [(n, (args.tf_h or [None])[0]) for n in args.segments]
     runs += [(args.segments[-1], tf_h) for tf_h in (args.tf_h or [])[1:]]
+    sweep = None
+    if args.store:
+        store = Path(args.store)
+        if args.resume and store.exists():
+            sweep = json.loads(store.read_text())
+            if sweep.get("format") != SWEEP_FORMAT:
+                parser.exit(2, f"error: {store} is not a {SWEEP_FORMAT} file\n")
+            done = {(p["segments"], round(p["tf_h"], 9)) for p in sweep["points"]}
+            runs = [r for r in runs if (r[0], round(r[1] or -1.0, 9)) not in done]
+            feasible = [p for p in sweep["points"] if p["feasible"]]
+            if feasible:
+                previous = result_from_json(feasible[-1]["solution"])
+        else:
+            from spacegc_envs.expert.surface import model_digest
+
+            sweep = {
+                "format": SWEEP_FORMAT,
+                "version": 1,
+                "scenario": args.scenario,
+                "model_sha256_16": model_digest(args.scenario),
+                "feasibility_tolerance": FEASIBILITY_TOL,
+                "counts_as_landing": "feasible (max violation of the defects, the rendezvous "
+                "and the altitude bound <= feasibility_tolerance, non-dimensional), above the "
+                "surface model's zero all the way (sampled and refined on the propagated arcs) "
+                "and the event (the level set through the target) first firing within c_r and "
+                "c_v of the target: on the transcription's arcs and re-flown from x0 alike",
+                "runs": [],
+                "points": [],
+            }
+        sweep["runs"].append(
+            {"argv": list(argv) if argv is not None else sys.argv[1:], "started": time.ctime()}
+        )
     for segments, tf_h in runs:
         try:
             report, result = constrained_landing(
@@ -948,6 +1307,7 @@ def main(argv: list[str] | None = None) -> int:
                 maxiter=args.maxiter,
                 checks=args.checks,
                 previous=previous,
+                restore=not args.no_restore,
             )
         except ValueError as exc:
             parser.exit(2, f"error: {exc}\n")
@@ -955,9 +1315,16 @@ def main(argv: list[str] | None = None) -> int:
         reports.append(report)
         if report["feasible"]:
             previous = result
+        if sweep is not None:
+            sweep["points"].append({**report, "solution": result_to_json(result)})
+            sweep["points"].sort(key=lambda p: (p["segments"], p["tf_h"]))
+            best = best_landing(sweep["points"])
+            sweep["best_tf_h"] = None if best is None else best["tf_h"]
+            store.parent.mkdir(parents=True, exist_ok=True)
+            store.write_text(json.dumps(sweep, indent=1) + "\n")
+            if args.plot:
+                plot_sweep(sweep, Path(args.plot))
         if args.json:
-            from pathlib import Path
-
             Path(args.json).write_text(json.dumps(reports, indent=1) + "\n")
     return 0 if all(r["feasible"] for r in reports) else 1
 

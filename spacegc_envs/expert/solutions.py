@@ -233,3 +233,158 @@ def from_shooting(
     sol.trajectory_t, sol.trajectory_z = t, z
     sol.hamiltonian = float(np.mean(problem.evaluate(z, sol.epsilon)["hamiltonian"]))
     return sol
+
+
+# -- direct solutions (piecewise-constant controls, no costates) -------------------------------
+
+DIRECT_FORMAT = "spacegc-envs/direct-solution"
+DIRECT_VERSION = 1
+# The scenario's reference trajectory where it is a direct solution rather than an extremal
+# (``Scenario.reference_*`` follow it); the extremal nominal (:data:`NOMINAL`, with costates, for
+# the BGOE bundles and the reference benchmark rows) stays beside it.
+REFERENCE = {"67p": "67p_reference.json"}
+
+
+@dataclass
+class DirectSolution:
+    """A stored direct (multiple-shooting) solution: what re-flies it and what checks it.
+
+    Format (``format = "spacegc-envs/direct-solution"``, ``version = 1``), non-dimensional in the
+    listed ``units`` as the extremals: ``scenario``, ``label``, ``time_of_flight`` (and ``_s``),
+    ``initial_state``, ``controls`` (N x 4: throttle in [0, 1] and the unit thrust direction, each
+    held constant over one of N equal segments of tf, the environments' zero-order-hold control),
+    ``nodes`` (N + 1 x n: the transcription's states at the segment boundaries, each arc
+    restarted at its shooting node; a re-flight from x0 carries the defects on instead),
+    ``final_mass_fraction`` (the transcription's), ``max_violation`` (of its defects, the
+    rendezvous and the state constraint), ``transcription`` (segments, shooting nodes, constraint
+    points per segment, altitude bound), ``landing_check`` (on the transcription's arcs) and
+    ``reflown_check`` (the controls flown once from x0), ``method``, ``notes``."""
+
+    scenario: str
+    label: str
+    time_of_flight: float
+    initial_state: np.ndarray
+    controls: np.ndarray
+    nodes: np.ndarray
+    max_violation: float
+    transcription: dict = field(default_factory=dict)
+    landing_check: dict | None = None
+    reflown_check: dict | None = None
+    method: str = ""
+    notes: str = ""
+
+    @property
+    def problem(self) -> Problem:
+        return Problem.of(self.scenario)
+
+    @property
+    def final_mass_fraction(self) -> float:
+        return float(self.nodes[-1, 6]) if self.nodes.shape[1] == 7 else 1.0
+
+    @property
+    def time_of_flight_s(self) -> float:
+        return self.time_of_flight * get_scenario(self.scenario).units.time_s
+
+    def to_json(self) -> dict[str, Any]:
+        scenario = get_scenario(self.scenario)
+        return {
+            "format": DIRECT_FORMAT,
+            "version": DIRECT_VERSION,
+            "scenario": scenario.name,
+            "label": self.label,
+            "objective": scenario.objective,
+            "frame": scenario.frame,
+            "units": {
+                "length_m": scenario.units.length_m,
+                "time_s": scenario.units.time_s,
+                "mass_kg": scenario.units.mass_kg,
+            },
+            "time_of_flight": self.time_of_flight,
+            "time_of_flight_s": self.time_of_flight_s,
+            "initial_state": self.initial_state.tolist(),
+            "final_mass_fraction": self.final_mass_fraction,
+            "max_violation": self.max_violation,
+            "transcription": self.transcription,
+            "method": self.method,
+            "notes": self.notes,
+            "landing_check": self.landing_check,
+            "reflown_check": self.reflown_check,
+            "controls": self.controls.tolist(),
+            "nodes": self.nodes.tolist(),
+        }
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.to_json(), indent=1) + "\n")
+        return path
+
+
+def load_direct_solution(path_or_scenario: str | Path) -> DirectSolution:
+    """Load a direct solution file, or the stored direct reference of a scenario ("67p")."""
+    key = str(path_or_scenario).lower().replace("-", "_")
+    path = SOLUTIONS_DIR / REFERENCE[key] if key in REFERENCE else Path(path_or_scenario)
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise
+    except (OSError, json.JSONDecodeError) as exc:
+        raise SolutionFileError(f"{path}: not a JSON solution file ({exc})") from exc
+    if data.get("format") != DIRECT_FORMAT or data.get("version") != DIRECT_VERSION:
+        raise SolutionFileError(
+            f"{path}: format {data.get('format')!r} version {data.get('version')!r}, "
+            f"expected {DIRECT_FORMAT!r} version {DIRECT_VERSION}"
+        )
+    try:
+        solution = DirectSolution(
+            scenario=data["scenario"],
+            label=data["label"],
+            time_of_flight=float(data["time_of_flight"]),
+            initial_state=np.array(data["initial_state"], dtype=float),
+            controls=np.array(data["controls"], dtype=float),
+            nodes=np.array(data["nodes"], dtype=float),
+            max_violation=float(data["max_violation"]),
+            transcription=dict(data.get("transcription", {})),
+            landing_check=data.get("landing_check"),
+            reflown_check=data.get("reflown_check"),
+            method=data.get("method", ""),
+            notes=data.get("notes", ""),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise SolutionFileError(f"{path}: missing or malformed field ({exc})") from exc
+    n = solution.initial_state.size
+    segments = solution.controls.shape[0]
+    if solution.controls.shape != (segments, 4) or solution.nodes.shape != (segments + 1, n):
+        raise SolutionFileError(
+            f"{path}: controls {solution.controls.shape} and nodes {solution.nodes.shape} do not "
+            f"match ({segments} segments, {n} states)"
+        )
+    return solution
+
+
+def fly_direct_solution(
+    solution: DirectSolution, samples_per_segment: int = 50, tolerance: float = 1e-13
+) -> tuple[np.ndarray, np.ndarray]:
+    """Times and states ((N samples + 1), n): the stored controls flown once from the initial
+    state through the equations of motion (heyoka, the environments' zero-order-hold control),
+    no node restarts."""
+    import heyoka as hy
+
+    from spacegc_envs.dynamics import equations_of_motion, zoh_control
+
+    if not (isinstance(samples_per_segment, int) and samples_per_segment >= 1):
+        raise ValueError(f"samples_per_segment must be an int >= 1, got {samples_per_segment!r}")
+    problem = solution.problem
+    throttle, direction = zoh_control()
+    system = equations_of_motion(problem.constants, throttle, direction)
+    ta = hy.taylor_adaptive(system, solution.initial_state, pars=np.zeros(4), tol=tolerance)
+    segments = solution.controls.shape[0]
+    h = solution.time_of_flight / segments
+    times, states = [np.zeros(1)], [solution.initial_state[None].copy()]
+    for i, control in enumerate(solution.controls):
+        ta.pars[:] = control
+        grid = np.linspace(i * h, (i + 1) * h, samples_per_segment + 1)
+        grid[0] = ta.time  # the grid starts where the integrator is
+        states.append(ta.propagate_grid(grid)[-1][1:])
+        times.append(grid[1:])
+    return np.concatenate(times), np.vstack(states)
