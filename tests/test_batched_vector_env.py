@@ -399,3 +399,183 @@ def test_the_array_path_steps_bit_for_bit_as_lane_by_lane(env_id, mode, n_steps,
     _assert_same_steps(*runs)
     ended = sum(int((r[2] | r[3]).sum()) for r in runs[0])
     assert ended > 0  # episodes ended and were reset on the way
+
+
+# ---------------------------------------------------------------------------------------------
+# The array step (issue 14): equal to scalar environments over whole episodes, no per-lane
+# Python on the steps that end no episode, the near-surface pool.
+
+
+def _scalar_twins(vector, scenario, mode, wrap=None):
+    envs = [SpacecraftGuidanceEnv(scenario, control_mode=mode) for _ in range(vector.num_envs)]
+    return [wrap(env) for env in envs] if wrap else envs
+
+
+@pytest.mark.parametrize("scenario", ["gtoc11", "earth_mars", "psyche", "67p"])
+@pytest.mark.parametrize("mode", ["zoh", "integrated"])
+def test_next_step_autoreset_episodes_equal_scalar_episodes(scenario, mode):
+    """Every scenario, both array-path modes, NEXT_STEP autoreset: the same rewards, outcomes and
+    states as scalar environments fed the same actions and reset when the lane resets (the
+    landings fly ZEM/ZEV plus noise, so that lanes cross into the near-surface stage and land)."""
+    n = 4
+    vector = BatchedVectorEnv(n, scenario=scenario, control_mode=mode)
+    scalars = _scalar_twins(vector, scenario, mode)
+    observations, _ = vector.reset(seed=2)
+    for i, env in enumerate(scalars):
+        np.testing.assert_array_equal(env.reset(seed=2 + i)[0], observations[i])
+    guidance = ZemZevGuidance(vector.envs[0].scenario) if scenario in ("psyche", "67p") else None
+    rng = np.random.default_rng(1)
+    done = np.zeros(n, dtype=bool)
+    flight_times = np.zeros(n)
+    worst, ends, near_steps = 0.0, 0, 0
+    n_steps = {"gtoc11": 120, "earth_mars": 120, "psyche": 260, "67p": 160}[scenario]
+    for _ in range(n_steps):
+        actions = rng.uniform(-1.0, 1.0, (n, *vector.single_action_space.shape))
+        if guidance is not None:
+            guided = [guidance(observations[i], flight_times[i]) for i in range(n)]
+            actions = np.clip(np.array(guided) + rng.normal(0.0, 0.3, actions.shape), -1, 1)
+        observations, rewards, terminated, truncated, infos = vector.step(actions)
+        for i, env in enumerate(scalars):
+            if done[i]:  # the lane's reset step: its action is ignored
+                np.testing.assert_array_equal(env.reset()[0], observations[i])
+                assert rewards[i] == 0.0 and not (terminated[i] or truncated[i])
+                continue
+            _, reward, term, trunc, info = env.step(actions[i])
+            assert (terminated[i], truncated[i]) == (term, trunc)
+            assert rewards[i] == pytest.approx(reward, rel=1e-9, abs=1e-12)
+            if term or trunc:
+                ends += 1
+                assert infos["outcome"][i] == info["outcome"]
+                assert infos["steps"][i] == info["steps"]
+            lane = vector.envs[i]
+            worst = max(worst, float(np.abs(np.array(lane._state) - env._state).max()))
+            near_steps += lane._stage == 1
+        done = terminated | truncated
+        flight_times = np.where(done, 0.0, infos.get("time_of_flight_s", flight_times))
+    assert ends >= 1
+    # Batch and scalar integrators differ by vectorised elementary functions (~1e-14).
+    assert worst < 1e-11
+    if scenario in ("psyche", "67p"):
+        assert near_steps >= 5
+
+
+def _lane_run(vector, actions, lane):
+    """Lane ``lane``'s states and near-surface pool column at every step."""
+    vector.reset(seed=0)
+    guidance = ZemZevGuidance(vector.envs[0].scenario)
+    states, columns = [], []
+    observations, flight_times = vector.observations.copy(), np.zeros(vector.num_envs)
+    for noise in actions:
+        guided = np.array([guidance(o, t) for o, t in zip(observations, flight_times, strict=True)])
+        observations, _, terminated, truncated, infos = vector.step(
+            np.clip(guided + noise, -1.0, 1.0)
+        )
+        flight_times = np.where(terminated | truncated, 0.0, infos["time_of_flight_s"])
+        states.append(np.array(vector.envs[lane]._state))
+        columns.append((int(vector._table.pool_batch[lane]), int(vector._table.pool_column[lane])))
+    return np.array(states), columns
+
+
+def test_a_lane_in_the_near_surface_pool_does_not_depend_on_the_other_lanes_bit_for_bit():
+    """Lane 0 flies the same noise in both runs, the other lanes different noise: they enter
+    and leave the near-surface stage at other times, so lane 0 takes other pool columns, and its
+    states are the same bit for bit."""
+    vector = BatchedVectorEnv(10, scenario="psyche")
+    shape = (200, 10, 4)
+    noise = np.random.default_rng(0).normal(0.0, 0.3, shape)
+    other = noise.copy()
+    other[:, 1:] = np.random.default_rng(7).normal(0.0, 0.3, shape)[:, 1:]
+    first_states, first_columns = _lane_run(vector, noise, 0)
+    second_states, second_columns = _lane_run(vector, other, 0)
+    assert np.array_equal(first_states, second_states)
+    near = [c for c in first_columns if c[0] >= 0]
+    assert len(near) >= 5  # lane 0 did fly in the near stage
+    assert first_columns != second_columns  # ... in other columns (the test means something)
+
+
+def test_every_lane_in_the_near_stage_at_once_fills_two_pool_batches():
+    """Nine lanes that start inside the bounding sphere (8 columns per pool batch): they step as
+    scalar environments started there."""
+    n = 9
+    vector = BatchedVectorEnv(n, scenario="67p")
+    first = vector.envs[0]
+    events = first.terminal_events
+    target = np.array(first.scenario.target_position_m)
+    radius_m = 0.5 * (np.linalg.norm(target) + events.bounding_radius * first.units.length_m)
+    start = {"initial_position_m": target / np.linalg.norm(target) * radius_m}
+    vector.reset(seed=0, options=start)
+    assert (vector._table.stage == 1).all() and set(vector._table.pool_batch) == {0, 1}
+    scalars = _scalar_twins(vector, "67p", "zoh")
+    for env in scalars:
+        env.reset(options=start)
+    rng = np.random.default_rng(0)
+    for _ in range(15):
+        actions = rng.uniform(-1.0, 1.0, (n, 4))
+        _, rewards, terminated, truncated, _ = vector.step(actions)
+        for i, env in enumerate(scalars):
+            if env._needs_reset:
+                continue
+            _, reward, term, trunc, _ = env.step(actions[i])
+            assert (terminated[i], truncated[i]) == (term, trunc)
+            assert rewards[i] == pytest.approx(reward, rel=1e-9, abs=1e-12)
+            np.testing.assert_allclose(vector.envs[i]._state, env._state, rtol=0, atol=1e-11)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "mode"), [("SpaceGC/GTOC11-v0", "zoh"), ("SpaceGC/EarthMars-v0", "integrated")]
+)
+def test_steps_that_end_no_episode_run_no_per_lane_environment_code(env_id, mode, monkeypatch):
+    """The lanes' own step code (_begin_step, _finish_step, _enter_stage) is not called on the
+    array path while no episode ends; it is, lane by lane, without it (the count can fail)."""
+    calls = []
+    for name in ("_begin_step", "_finish_step", "_enter_stage"):
+        original = getattr(SpacecraftGuidanceEnv, name)
+
+        def counted(self, *args, _original=original, _name=name, **kwargs):
+            calls.append(_name)
+            return _original(self, *args, **kwargs)
+
+        monkeypatch.setattr(SpacecraftGuidanceEnv, name, counted)
+    for array_path in (True, False):
+        vector = gym.make_vec(env_id, num_envs=8, control_mode=mode)
+        vector._array_path = array_path
+        vector.reset(seed=0)
+        calls.clear()
+        actions = np.zeros((8, *vector.single_action_space.shape))
+        actions[:, -1] = 1.0
+        for _ in range(3):
+            _, _, terminated, truncated, _ = vector.step(actions)
+            assert not (terminated | truncated).any()
+        assert (len(calls) == 0) == array_path, calls
+
+
+WRAPPED = {
+    "IC+recorder": lambda: [stacked("IC"), RedistributionRecorder],
+    "ZOH+EX": lambda: [stacked("ZOH", "EX")],
+    "OD": lambda: [stacked("OD")],
+}
+
+
+@pytest.mark.parametrize("wrappers", sorted(WRAPPED))
+@pytest.mark.parametrize(
+    ("env_id", "mode", "n_steps", "guided"),
+    [("SpaceGC/Psyche-v0", "zoh", 200, True), ("SpaceGC/EarthMars-v0", "integrated", 80, False)],
+)
+def test_wrapped_lanes_on_the_array_path_step_bit_for_bit_as_lane_by_lane(
+    env_id, mode, n_steps, guided, wrappers
+):
+    """Lane wrappers (their halves per lane, their actuator faults through the lane table)
+    around the array step: the results of the same lanes stepped one by one, bit for bit."""
+    runs = []
+    for array_path in (True, False):
+        vector = gym.make_vec(
+            env_id,
+            num_envs=4,
+            control_mode=mode,
+            autoreset_mode=AutoresetMode.SAME_STEP,
+            lane_wrappers=WRAPPED[wrappers](),
+        )
+        vector._array_path = array_path
+        runs.append(_fly_lanes(vector, n_steps, guided=guided))
+    _assert_same_steps(*runs)
+    assert sum(int((r[2] | r[3]).sum()) for r in runs[0]) > 0

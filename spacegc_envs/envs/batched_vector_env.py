@@ -1,38 +1,52 @@
-"""Many environments in the SIMD lanes of one heyoka batch integrator: the batched vector env.
+"""Many environments in the SIMD lanes of heyoka batch integrators: the batched vector env.
 
-``gymnasium.make_vec("SpaceGC/Psyche-v0", num_envs=8, control_mode="integrated")`` gives a
-:class:`BatchedVectorEnv` (the ids' ``vector_entry_point``): ``num_envs`` ordinary environments
-(``envs[i]``, which keep all of the episode logic: actions, rewards, events, ``info``, actuator
-errors, reset options, network weights) whose integrations run together in one
-``heyoka.taylor_adaptive_batch``. Heyoka's batch mode evaluates the Taylor recursion of all lanes
-with the same vector instructions, which is where the cost of the integrated policy lies: the
-3x32 network's order-15 Taylor step costs ~56 us alone and ~25 us per lane in a batch of 8 (this
-machine, compact mode; see docs/benchmarks.md).
+``gymnasium.make_vec("SpaceGC/Psyche-v0", num_envs=32)`` gives a :class:`BatchedVectorEnv` (the
+ids' ``vector_entry_point``): ``num_envs`` environments (``envs[i]``, ordinary environments of a
+lane class, :mod:`spacegc_envs.envs.vector_lanes`) whose integrations run together in heyoka's
+batch mode, and whose steps are array operations over the lanes.
 
-Each sub-environment's far-stage integrator (all of a rendezvous, the landings' stage outside the
-bounding sphere) is replaced by a :class:`BatchLane`, whose state and parameters are views of one
-column of the batch integrator, so the environment's own code reads and writes the batch directly
-and nothing is copied per step. A step:
+Where each lane integrates: the far stage (all of a rendezvous, the landings' stage outside the
+bounding sphere) in one ``heyoka.taylor_adaptive_batch`` of ``num_envs`` columns, lane i in
+column i; a landing's near-surface stage (the surface network's event, the expensive one) in a
+pool of batch integrators of :data:`NEAR_STAGE_WIDTH` columns, whose columns lanes take as they
+enter the stage and give back as they leave it, so that the few lanes near the surface at any
+time share one or two batch steps (:class:`~spacegc_envs.envs.vector_lanes.StagePool`). Each
+sub-environment's stage integrators are :class:`~spacegc_envs.envs.vector_lanes.BatchLane`
+columns: its own code reads and writes the batch directly.
 
-1. each sub-environment validates its action and sets its control up (``_begin_step``); in
-   integrated mode the network's pre-activations at all lanes' states come from one batched
-   compiled function that reads the batch integrator's own weights;
-2. the batch integrator propagates the lanes in the far stage to their own step ends (the other
-   lanes held where they are); a terminal event in one lane stops the others at the end of their
-   current Taylor step and they resume with the next call, so their step sequence, and their
-   result bit for bit, does not depend on the other lanes (tested);
-3. each sub-environment finishes its step (``_finish_step``): a hand-over to a landing's
-   near-surface stage continues in that environment's own scalar integrator, as do the lanes that
-   start the step near the surface.
+A step, for the lanes on the array path (zero-order hold and integrated mode, no rendering):
 
-Results equal those of scalar environments to rounding (batch and scalar integrators differ by
-~1e-14 relative, from vectorised elementary functions), with the same outcomes.
+1. the actions are checked and turned into the controls of all lanes at once (the coast rule, the
+   actuator faults that wrappers set, in integrated mode the network's pre-activations at all
+   lanes' states from one batched compiled function) and written into the batch parameters;
+2. the batch integrators propagate the lanes to their step ends; a hand-over between a landing's
+   stages moves the lane (its state, time and parameters) at the event and goes on in the other
+   stage's batch within the same step; a terminal event in one lane stops the others at the end
+   of their current Taylor step and they resume with the next call, so a lane's step sequence,
+   and its result bit for bit, does not depend on the other lanes (tested);
+3. rewards, observations, step infos, termination and truncation of the lanes that go on are
+   array operations; the lanes whose episode ends (an event, a limit) finish one by one through
+   their environment's own ``_finish_step`` (terminal rewards, the final info), and reset.
+
+No per-lane Python runs on a step that ends no episode and changes no stage, except the lane
+wrappers' own code and two C-level ``map`` calls of ``math.log`` / ``math.atanh`` (numpy's
+vectorised log and arctanh round differently from the scalar environment's in the last bit).
+The impulsive mode and rendering lanes step through their environment's ``_begin_step`` /
+``_finish_step`` one by one, integrated in the same batches.
+
+Results: the array path equals the same lanes stepped one by one bit for bit (tested); against
+scalar environments, the batch integrators differ from heyoka's scalar one by ~1e-14 relative
+(vectorised elementary functions), with the same outcomes (tested over whole episodes of every
+scenario; docs/step_cost.md).
 
 Wrappers: ``lane_wrappers=[f, g, ...]`` wraps every lane as ``g(f(env))``, as Gymnasium's
 ``make_vec(..., wrappers=)`` does for its sync vector env. A lane wrapper must split its step
 into ``step_before(action)`` and ``step_after(*result)`` (the package's uncertainty and reward
 wrappers do: ``spacegc_envs.wrappers.SplitStepWrapper``), so that the batched integration can
-run between the two; any other wrapper needs ``vectorization_mode="sync"``.
+run between the two; any other wrapper needs ``vectorization_mode="sync"``. A wrapper that keeps
+both default (pass-through) halves, as the initial-condition one does, costs nothing per step;
+the others run their halves per lane around the array step (their actuator faults reach the
+array path through the lane table).
 """
 
 from __future__ import annotations
@@ -42,110 +56,46 @@ from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
 
 import gymnasium as gym
-import heyoka as hy
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from spacegc_envs import control
 from spacegc_envs.envs.control_modes import IntegratedPolicy
+from spacegc_envs.envs.events import STAGE_SWITCH_PREFIX
 from spacegc_envs.envs.scenario_envs import Comet67PEnv, EarthMarsEnv, GTOC11Env, PsycheEnv
 from spacegc_envs.envs.spacecraft_env import STEP_INFO_KEYS, SpacecraftGuidanceEnv
+from spacegc_envs.envs.vector_lanes import (
+    TIME_LIMIT,
+    BatchLane,
+    LaneTable,
+    StagePool,
+    lane_class,
+    propagate_columns,
+)
 
-_TIME_LIMIT = int(hy.taylor_outcome.time_limit)
-_STEP_LIMIT = int(hy.taylor_outcome.step_limit)
+__all__ = [
+    "NEAR_STAGE_WIDTH",
+    "BatchLane",
+    "BatchedVectorEnv",
+    "Comet67PVectorEnv",
+    "EarthMarsVectorEnv",
+    "GTOC11VectorEnv",
+    "PsycheVectorEnv",
+]
+
 _STEP_INFO_KEY_SET = frozenset(STEP_INFO_KEYS)
-# A lane that stopped at one of its step boundaries because another lane's terminal event fired.
-_STOPPED_FOR_ANOTHER_LANE = int(hy.taylor_outcome.success)
-# Propagation calls per step before giving up (each call advances every running lane by at least
-# one Taylor step, so this is only reached by a stalled integration).
-_MAX_PROPAGATION_CALLS = 100_000
-
-
-class BatchLane:
-    """Lane ``index`` of a batch integrator, standing in for a sub-environment's scalar stage-0
-    integrator: ``state`` and ``pars`` are views of the lane's column, so the sub-environment
-    reads and writes the batch integrator directly and nothing is copied per step."""
-
-    continuous_output = False
-
-    def __init__(self, batch, index: int) -> None:
-        self._batch, self._index = batch, index
-        self._bind_views()
-
-    def _bind_views(self) -> None:
-        batch, index = self._batch, self._index
-        self.state = batch.state[:, index]
-        self.pars = batch.pars[:, index]
-        # A live view of the lanes' times (reading batch.time builds a new view each time).
-        self._times = batch.time
-
-    # A copy (deepcopy, pickle) gets views of the copied batch integrator, not detached arrays.
-    def __getstate__(self) -> dict:
-        return {"_batch": self._batch, "_index": self._index}
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._bind_views()
-
-    @property
-    def time(self) -> float:
-        return float(self._times[self._index])
-
-    @time.setter
-    def time(self, value: float) -> None:
-        # Through the double-length time, so that the other lanes keep theirs bit for bit.
-        high, low = (np.array(part) for part in self._batch.dtime)
-        high[self._index], low[self._index] = value, 0.0
-        self._batch.set_dtime(high, low)
-
-    def reset_cooldowns(self) -> None:
-        self._batch.reset_cooldowns(self._index)
-
-    def propagate_until(self, t: float, max_steps: int) -> tuple[int]:
-        """Integrate this lane alone (the others held where they are) to ``t``: when a landing's
-        lane comes back from the near-surface stage within a step, or a sub-environment is
-        stepped on its own."""
-        targets = np.array(self._times)
-        targets[self._index] = t
-        outcomes = propagate_lanes(self._batch, [self._index], targets, max_steps)
-        return (int(outcomes[self._index]),)
-
-
-def propagate_lanes(batch, lanes, targets: np.ndarray, max_steps: int) -> np.ndarray:
-    """Integrate ``lanes`` (indices) of ``batch`` to their ``targets`` (the other lanes' targets
-    must be their current times, so they stay put), each in at most ``max_steps`` Taylor steps;
-    the heyoka outcome of each lane (``step_limit`` for one that ran out of steps), an int array
-    over all lanes (meaningful at ``lanes``). ``targets`` is modified."""
-    n = len(targets)
-    outcomes = np.full(n, _TIME_LIMIT, dtype=np.int64)
-    running = np.zeros(n, dtype=bool)
-    running[lanes] = True
-    steps_taken = np.zeros(n, dtype=np.int64)
-    times = batch.time
-    for _ in range(_MAX_PROPAGATION_CALLS):
-        if not running.any():
-            return outcomes
-        # The lane with the fewest steps left bounds the call; the others resume in the next.
-        batch.propagate_until(targets, max_steps=max_steps - int(steps_taken[running].max()))
-        results = batch.propagate_res
-        # .value: a tenth of the cost of int() on heyoka's outcome enum.
-        codes = np.array([result[0].value for result in results])
-        steps_taken[running] += np.array([result[3] for result in results])[running]
-        codes[(codes == _STEP_LIMIT) & (steps_taken < max_steps)] = _STOPPED_FOR_ANOTHER_LANE
-        done = running & (codes != _STOPPED_FOR_ANOTHER_LANE)
-        outcomes[done] = codes[done]
-        # Held where they stopped while the other lanes go on.
-        targets[done] = times[done]
-        running &= ~done
-    raise RuntimeError(
-        f"the batch integration of lanes {np.flatnonzero(running).tolist()} did not reach the "
-        f"step end in {_MAX_PROPAGATION_CALLS} calls"
-    )
+# Columns of each near-surface batch integrator: AVX-512's 8 doubles, one vector register per
+# quantity. Measured on Psyche's surface-network stage (this machine, one Taylor step): 1 column
+# 76 us, 8 columns 120 us, 32 columns 411 us; so 8 lanes cost 1.6 one lane's step.
+NEAR_STAGE_WIDTH = 8
+# Stage hand-overs within one step before giving up (a trajectory grazing the bounding sphere).
+_MAX_HANDOVERS = 1000
 
 
 class BatchedVectorEnv(VectorEnv):
-    """``num_envs`` environments of one kind, integrated together in heyoka's batch mode.
+    """``num_envs`` environments of one kind, integrated together in heyoka's batch mode and
+    stepped with array operations over the lanes (see the module doc).
 
     Arguments: ``num_envs``, ``autoreset_mode`` (Gymnasium's ``AutoresetMode``: ``NEXT_STEP``,
     the default, ``SAME_STEP`` with ``final_obs`` / ``final_info`` in ``info``, or ``DISABLED``
@@ -175,10 +125,15 @@ class BatchedVectorEnv(VectorEnv):
         self.autoreset_mode = AutoresetMode(autoreset_mode)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         # Environments of one kind copy one built integrator (see spacecraft_env's templates).
-        self._bases = [self.env_class(**env_kwargs) for _ in range(num_envs)]
+        lane_env_class = lane_class(self.env_class)
+        self._bases = [lane_env_class(**env_kwargs) for _ in range(num_envs)]
         self.envs = [_wrapped(base, lane_wrappers) for base in self._bases]
-        # Each lane's wrappers, outermost first.
-        self._chains = [_split_step_chain(lane) for lane in self.envs]
+        # Each lane's wrappers that act on a step, outermost first (pass-through halves skipped).
+        chains = [_split_step_chain(lane) for lane in self.envs]
+        self._before_chains = [[w for w in c if _acts(w, "step_before")] for c in chains]
+        self._after_chains = [[w for w in c if _acts(w, "step_after")] for c in chains]
+        self._before_lanes = [i for i, c in enumerate(self._before_chains) if c]
+        self._after_mask = np.array([bool(c) for c in self._after_chains])
         first = self._bases[0]
         self.num_envs = num_envs
         self.render_mode = first.render_mode
@@ -188,28 +143,51 @@ class BatchedVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
 
-        # Each lane takes its environment's state, time and parameters when it is put in.
+        self._table = table = LaneTable(num_envs)
+        stages = first.terminal_events.stages
+        if len(stages) > 2:
+            raise NotImplementedError("the batched vector env handles at most two event stages")
         self._batch = first._make_stage_integrator(0, batch_size=num_envs)
+        self._pool = None
+        if len(stages) == 2:
+            width = min(num_envs, NEAR_STAGE_WIDTH)
+            self._pool = StagePool(
+                [
+                    first._make_stage_integrator(1, batch_size=width)
+                    for _ in range(-(-num_envs // width))
+                ],
+                table,
+            )
+        # Each lane takes its environment's state, time and parameters when it is put in.
         for i, env in enumerate(self._bases):
+            env.attach_lane(table, i, self._pool)
             env._use_stage_integrator(0, BatchLane(self._batch, i))
+        # Heyoka outcome -> the stage it hands over to, per stage.
+        self._handovers = [
+            {
+                -1 - k: int(name.removeprefix(STAGE_SWITCH_PREFIX))
+                for k, name in enumerate(stage.outcomes)
+                if name.startswith(STAGE_SWITCH_PREFIX)
+            }
+            for stage in stages
+        ]
         self._times = self._batch.time  # a live view
-        control = first._control
+        policy = first._control
         self._pre_activation = None
-        if isinstance(control, IntegratedPolicy):
-            self._pre_activation = control.pre_activation_function(num_envs)
-            self._z = np.empty((control.action_dim, num_envs))
+        if isinstance(policy, IntegratedPolicy):
+            self._pre_activation = policy.pre_activation_function(num_envs)
+            self._z = np.empty((policy.action_dim, num_envs))
         self._autoreset = np.zeros(num_envs, dtype=bool)
-        # The array path (see _begin_array_step) serves lanes with no wrapper and no rendering,
-        # in zero-order hold and integrated mode; the impulsive mode steps lane by lane.
-        self._array_path = (
-            not lane_wrappers
-            and self.render_mode is None
-            and first._control.name in ("zoh", "integrated")
-        )
+        # The array path serves zero-order hold and integrated mode without rendering; the
+        # impulsive mode (an impulse on the state) and rendering (a path per lane) step lane by
+        # lane. False: every lane through its environment's _begin_step / _finish_step (tests).
+        self._array_path = self.render_mode is None and policy.name in ("zoh", "integrated")
         self._observations = np.zeros(
             (num_envs, *self.single_observation_space.shape),
             dtype=self.single_observation_space.dtype,
         )
+        self._step_interval, self._time_limit = first._step_interval, first._time_limit
+        self._step_limit, self._fuel_optimal = first._step_limit, first._fuel_optimal
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -217,7 +195,7 @@ class BatchedVectorEnv(VectorEnv):
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        # The lanes (BatchLane) rebind their own views of the copied batch integrator.
+        # The lanes (BatchLane) rebind their own views of the copied batch integrators.
         self.__dict__.update(state)
         self._times = self._batch.time
 
@@ -266,13 +244,13 @@ class BatchedVectorEnv(VectorEnv):
     def step_lanes(self, actions):
         """:meth:`step` with per-lane results, for adapters to other vector-env APIs (SB3):
         ``(rewards, terminated, truncated, lane_infos, finals, array_infos)``. ``lane_infos`` are
-        ``(lane, info)`` pairs (the lanes stepped one by one, and the reset info of a lane reset
-        in this call); ``array_infos`` is ``(lanes, {key: values})``, the step infos
-        (:data:`STEP_INFO_KEYS`) of the lanes stepped on the array path, as arrays over those
-        lanes; ``finals`` are ``(lane, final observation, final info)`` of the episodes that ended
-        and were reset in this call (``SAME_STEP``). The observations are in
-        :attr:`observations`."""
-        n, envs, lanes, batch = self.num_envs, self._bases, self.envs, self._batch
+        ``(lane, info)`` pairs (the lanes stepped one by one or through a wrapper's
+        ``step_after``, the lanes whose episode ended, and the reset info of a lane reset in this
+        call); ``array_infos`` is ``(lanes, {key: values})``, the step infos
+        (:data:`STEP_INFO_KEYS`) of the other lanes, as arrays over those lanes; ``finals`` are
+        ``(lane, final observation, final info)`` of the episodes that ended and were reset in
+        this call (``SAME_STEP``). The observations are in :attr:`observations`."""
+        n, envs, table = self.num_envs, self._bases, self._table
         actions = np.asarray(actions, dtype=np.float64)
         expected = (n, *self.single_action_space.shape)
         if actions.shape != expected:
@@ -281,155 +259,264 @@ class BatchedVectorEnv(VectorEnv):
         terminated = np.zeros(n, dtype=bool)
         truncated = np.zeros(n, dtype=bool)
         lane_infos: list = []
+        # active: the lanes stepped in this call (None: all of them).
+        active = None
+        if self.autoreset_mode is AutoresetMode.NEXT_STEP and self._autoreset.any():
+            active = ~self._autoreset
+            for i in np.flatnonzero(self._autoreset).tolist():
+                self._observations[i], info = self.envs[i].reset()
+                lane_infos.append((i, info))
+        self._check_step(actions, active)
+        if self._before_lanes:
+            actions = actions.copy()
+            for i in self._before_lanes:
+                if active is None or active[i]:
+                    action = actions[i]
+                    for wrapper in self._before_chains[i]:
+                        action = wrapper.step_before(action)
+                    actions[i] = action
+
+        occupancy = self._pool.occupancy() if self._pool is not None else []
+        t0 = self._lane_times(occupancy)
+        t_next = np.minimum(t0 + self._step_interval, self._time_limit)
+        mass_before = None
+        if self._fuel_optimal:
+            mass_before = self._lane_states(occupancy)[6].copy()
         z = None
         if self._pre_activation is not None:
-            # Valid for the lanes in the batch (stage 0), whose state and weights it holds.
-            self._pre_activation(batch.state, pars=batch.pars, outputs=self._z)
-            z = self._z
-        starts: list = [None] * n
-        in_batch, alone = [], []
-        resetting = self._autoreset if self.autoreset_mode is AutoresetMode.NEXT_STEP else None
-        if self._array_path:
-            eligible = np.array(
-                [e._stage == 0 and not e._needs_reset and not e._control.faulted for e in envs]
+            self._pre_activation(
+                self._lane_states(occupancy), pars=self._lane_pars(occupancy), outputs=self._z
             )
-            if resetting is not None:
-                eligible &= ~resetting
-            on_array = np.flatnonzero(eligible).tolist()
-            one_by_one = np.flatnonzero(~eligible).tolist()
+            z = self._z
+        starts: dict[int, tuple] = {}
+        if self._array_path:
+            self._write_controls(actions, z, active, occupancy)
         else:
-            on_array, one_by_one = [], range(n)
-        for i in one_by_one:
-            env = envs[i]
-            if resetting is not None and resetting[i]:
-                self._observations[i], info = lanes[i].reset()
-                lane_infos.append((i, info))
-                continue
-            action = actions[i]
-            for wrapper in self._chains[i]:
-                action = wrapper.step_before(action)
-            if env._stage == 0:
-                starts[i] = env._begin_step(action, None if z is None else z[:, i].tolist())
-                in_batch.append(i)
-            else:
-                starts[i] = env._begin_step(action)
-                alone.append(i)
+            for i in np.flatnonzero(active if active is not None else np.ones(n, bool)).tolist():
+                starts[i] = envs[i]._begin_step(actions[i], None if z is None else z[:, i].tolist())
 
-        # After the resets above: lanes not integrated here must stay where they now are.
-        targets = self._times.copy()
-        array_start = None
-        if on_array:
-            array_start = self._begin_array_step(on_array, actions[on_array], z, targets)
-        for i in in_batch:
-            targets[i] = starts[i][1]
-        outcomes = propagate_lanes(batch, on_array + in_batch, targets, self._taylor_step_limit)
-        results = [(i, envs[i]._finish_step(starts[i], int(outcomes[i]))) for i in in_batch]
+        codes = self._integrate(active, t_next)
+
+        occupancy = self._pool.occupancy() if self._pool is not None else []
+        t1 = self._lane_times(occupancy)
         array_infos: tuple = ((), {})
-        if on_array:
-            array_infos = self._finish_array_step(on_array, array_start, outcomes, rewards)
-            for i, t0, t_next, mass_before in array_infos[2]:
-                # Lanes whose episode ends this step finish one by one.
-                start = (t0, t_next, mass_before)
-                results.append((i, envs[i]._finish_step(start, int(outcomes[i]))))
-            array_infos = array_infos[:2]
-        for i in alone:
-            outcome = envs[i]._propagate(starts[i][1])
-            results.append((i, envs[i]._finish_step(starts[i], outcome)))
+        results = []
+        if self._array_path:
+            goes_on = (codes == TIME_LIMIT) & (t1 < self._time_limit)
+            goes_on &= table.steps + 1 < self._step_limit
+            if active is not None:
+                goes_on &= active
+            if goes_on.any():
+                values = self._finish_array_step(goes_on, t0, t1, mass_before, occupancy, rewards)
+                results = self._after_wrapped_results(goes_on, values, rewards)
+                on_array = goes_on & ~self._after_mask
+                lanes = np.flatnonzero(on_array)
+                if len(lanes) == n:
+                    array_infos = (lanes, values)
+                elif len(lanes):
+                    array_infos = (lanes, {key: v[lanes] for key, v in values.items()})
+            ending = ~goes_on if active is None else active & ~goes_on
+            for i in np.flatnonzero(ending).tolist():
+                mass = 1.0 if mass_before is None else float(mass_before[i])
+                start = (float(t0[i]), float(t_next[i]), mass)
+                results.append((i, envs[i]._finish_step(start, int(codes[i]))))
+        else:
+            for i, start in starts.items():
+                results.append((i, envs[i]._finish_step(start, int(codes[i]))))
 
         finals = []
         for i, result in results:
-            for wrapper in reversed(self._chains[i]):
+            for wrapper in reversed(self._after_chains[i]):
                 result = wrapper.step_after(*result)
             observation, reward, term, trunc, info = result
             self._observations[i], rewards[i] = observation, reward
             terminated[i], truncated[i] = term, trunc
             if (term or trunc) and self.autoreset_mode is AutoresetMode.SAME_STEP:
                 finals.append((i, observation, info))
-                self._observations[i], info = lanes[i].reset()
+                self._observations[i], info = self.envs[i].reset()
             lane_infos.append((i, info))
         self._autoreset = terminated | truncated
         return rewards, terminated, truncated, lane_infos, finals, array_infos
 
-    # The array path: lanes in the batch, with no wrapper, fault or rendering, are stepped by array
-    # operations over all of them, with the same arithmetic as the scalar environment's
-    # _begin_step and _finish_step (bit for bit: tested), and only the lanes whose episode ends
-    # finish one by one.
-    def _begin_array_step(self, on_array: list[int], actions: np.ndarray, z, targets) -> tuple:
-        first, pars, state = self._bases[0], self._batch.pars, self._batch.state
-        actions = control.checked_actions(actions)
-        if first._control.name == "zoh":
-            throttle, direction = control.actions_to_controls(actions, first._fuel_optimal)
-            off = throttle == 0.0
-            pars[0, on_array] = throttle
-            # + 0.0 as the scalar path's added (zero) thrust error does: -0.0 becomes 0.0.
-            pars[1, on_array] = np.where(off, 1.0, direction[0] + 0.0)
-            pars[2, on_array] = np.where(off, 0.0, direction[1] + 0.0)
-            pars[3, on_array] = np.where(off, 0.0, direction[2] + 0.0)
+    def _check_step(self, actions: np.ndarray, active) -> None:
+        """Refuse a step of a finished episode, or an action outside the box, naming the lane,
+        before anything is changed."""
+        stale = self._table.needs_reset if active is None else self._table.needs_reset & active
+        if stale.any():
+            raise RuntimeError(
+                f"step() called on a finished episode (or before reset()) in lane(s) "
+                f"{np.flatnonzero(stale).tolist()}; call reset() first"
+            )
+        bound = 1.0 + control.ACTION_BOUND_TOLERANCE
+        # False for NaN as well as for out-of-range values.
+        valid = ((actions >= -bound) & (actions <= bound)).all(axis=1)
+        if active is not None:
+            valid |= ~active
+        if not valid.all():
+            lane = int(np.flatnonzero(~valid)[0])
+            raise ValueError(
+                f"action {actions[lane].tolist()} of lane {lane} has a component outside "
+                "[-1, 1] or not finite"
+            )
+
+    # Where the lanes are: the far-stage batch (lane i in column i) or a column of the
+    # near-surface pool. ``occupancy`` is the pool's (batch, columns, lanes), [] when empty.
+    def _lane_times(self, occupancy) -> np.ndarray:
+        times = np.array(self._times)
+        for batch, columns, lanes in occupancy:
+            times[lanes] = batch.time[columns]
+        return times
+
+    def _lane_states(self, occupancy) -> np.ndarray:
+        """The lanes' states, (dimension, num_envs): a view of the far batch's when no lane is
+        in the near stage (do not write into it)."""
+        states = self._batch.state
+        if occupancy:
+            states = states.copy()
+            for batch, columns, lanes in occupancy:
+                states[:, lanes] = batch.state[:, columns]
+        return states
+
+    def _lane_pars(self, occupancy) -> np.ndarray:
+        pars = self._batch.pars
+        if occupancy:
+            pars = pars.copy()
+            for batch, columns, lanes in occupancy:
+                pars[:, lanes] = batch.pars[:, columns]
+        return pars
+
+    # The array path: the same arithmetic as the scalar environment's _begin_step and
+    # _finish_step, over all lanes (bit for bit: tested).
+    def _write_controls(self, actions: np.ndarray, z, active, occupancy) -> None:
+        """The controls of the stepped lanes' (checked) actions, into the batch parameters."""
+        table, policy = self._table, self._bases[0]._control
+        if active is not None:
+            # The resetting lanes' actions are ignored (and may be anything).
+            actions = np.where(active[:, None], actions, 0.0)
+        if policy.name == "zoh":
+            throttle, direction = control.actions_to_controls(actions, self._fuel_optimal)
+            off = (throttle == 0.0) | ~table.engine_on
+            pars = np.empty((4, self.num_envs))
+            pars[0] = np.where(off, 0.0, throttle)
+            # The thrust error is added as in the scalar path (which also turns -0.0 into 0.0).
+            direction += table.thrust_error
+            pars[1] = np.where(off, 1.0, direction[0])
+            pars[2] = np.where(off, 0.0, direction[1])
+            pars[3] = np.where(off, 0.0, direction[2])
         else:  # integrated: the held perturbation in pre-activation space
-            n_a = first._control.action_dim
-            bound = 1.0 - first._control.ACTION_MARGIN
-            held = np.clip(actions, -bound, bound).T.tolist()
-            z_lanes = z[:, on_array].tolist()
+            n_a = policy.action_dim
+            bound = 1.0 - policy.ACTION_MARGIN
+            held = np.clip(actions, -bound, bound).T
+            pars = np.empty((n_a + 4, self.num_envs))
             for k in range(n_a):
                 # math.atanh, as the scalar path (numpy's arctanh rounds differently).
-                pars[k, on_array] = [
-                    math.atanh(value) - zk for value, zk in zip(held[k], z_lanes[k], strict=True)
-                ]
-            pars[n_a, on_array] = 1.0
-            pars[n_a + 1 : n_a + 4, on_array] = 0.0
-        t0 = self._times[on_array]
-        t_next = np.minimum(t0 + first._step_interval, first._time_limit)
-        mass_before = state[6, on_array] if first._fuel_optimal else np.ones(len(on_array))
-        targets[on_array] = t_next
-        return t0, t_next, mass_before
+                pars[k] = np.fromiter(map(math.atanh, held[k].tolist()), float, self.num_envs)
+            pars[:n_a] -= z
+            pars[n_a] = table.engine_on
+            pars[n_a + 1 :] = table.thrust_error
+        rows = pars.shape[0]
+        if not occupancy and active is None:
+            self._batch.pars[:rows] = pars
+            return
+        far = table.stage == 0
+        if active is not None:
+            far &= active
+        np.copyto(self._batch.pars[:rows], pars, where=far)
+        for batch, columns, lanes in occupancy:
+            chosen = slice(None) if active is None else active[lanes]
+            batch.pars[:rows, columns[chosen]] = pars[:, lanes[chosen]]
 
-    def _finish_array_step(self, on_array, start, outcomes, rewards):
-        """Rewards, observations and step infos of the array lanes that go on; ``(lanes, infos,
-        ending)`` with ``ending`` the ``(lane, t0, t_next, mass_before)`` of those whose episode
-        ends (an event, a limit): they finish one by one."""
-        first, envs, state = self._bases[0], self._bases, self._batch.state
-        t0, t_next, mass_before = start
-        lanes = np.asarray(on_array)
-        t1 = self._times[lanes]
-        steps = np.array([envs[i]._steps for i in on_array]) + 1
-        goes_on = (
-            (outcomes[lanes] == _TIME_LIMIT)
-            & (t1 < first._time_limit)
-            & (steps < first._step_limit)
+    def _integrate(self, active, t_next: np.ndarray) -> np.ndarray:
+        """Propagate the stepped lanes to ``t_next`` in their stages' batches, handing lanes over
+        between a landing's stages as their events fire; each lane's final heyoka outcome (one
+        of the stage it ends in: time limit, step limit or a terminal event)."""
+        table, limit = self._table, self._taylor_step_limit
+        codes = np.full(self.num_envs, TIME_LIMIT, dtype=np.int64)
+        pending = np.ones(self.num_envs, dtype=bool) if active is None else active.copy()
+        for _ in range(_MAX_HANDOVERS):
+            far = pending & (table.stage == 0)
+            if far.any():
+                lanes = np.flatnonzero(far)
+                outcomes = propagate_columns(self._batch, lanes, t_next[lanes], limit)
+                self._settle(0, lanes, outcomes, codes, pending)
+            if self._pool is not None:
+                near = pending & (table.stage == 1)
+                if near.any():
+                    for batch, columns, lanes in self._pool.occupancy():
+                        chosen = near[lanes]
+                        if chosen.any():
+                            lanes = lanes[chosen]
+                            outcomes = propagate_columns(
+                                batch, columns[chosen], t_next[lanes], limit
+                            )
+                            self._settle(1, lanes, outcomes, codes, pending)
+            if not pending.any():
+                return codes
+        raise RuntimeError(
+            f"lanes {np.flatnonzero(pending).tolist()} changed stage more than {_MAX_HANDOVERS} "
+            "times in one step"
         )
-        ending = [
-            (int(i), float(a), float(b), float(m))
-            for i, a, b, m in zip(
-                lanes[~goes_on], t0[~goes_on], t_next[~goes_on], mass_before[~goes_on], strict=True
-            )
-        ]
-        lanes, t0, t1 = lanes[goes_on], t0[goes_on], t1[goes_on]
-        for i in lanes.tolist():
-            envs[i]._steps += 1
-        states = state[:, lanes]
-        u = first.units
-        if first._fuel_optimal:
-            # math.log, as the scalar path (numpy's log rounds differently in the last bit).
-            c = first._exhaust_velocity_m_s
-            rewards[lanes] = [
-                c * math.log(m1 / m0)
-                for m1, m0 in zip(states[6].tolist(), mass_before[goes_on].tolist(), strict=True)
-            ]
-            mass_fraction = states[6]
+
+    def _settle(self, stage: int, lanes, outcomes, codes, pending) -> None:
+        """Record the outcomes of ``lanes`` integrated in ``stage``; a lane at a hand-over event
+        moves to the other stage at the event (its environment's own _enter_stage) and stays
+        pending, to go on there in this step."""
+        handovers = self._handovers[stage]
+        moving = np.zeros(len(lanes), dtype=bool)
+        for code in handovers:
+            moving |= outcomes == code
+        done = lanes[~moving]
+        codes[done] = outcomes[~moving]
+        pending[done] = False
+        for i, code in zip(lanes[moving].tolist(), outcomes[moving].tolist(), strict=True):
+            env = self._bases[i]
+            env._enter_stage(handovers[code], env._integrator.time, env._state)
+
+    def _finish_array_step(self, goes_on, t0, t1, mass_before, occupancy, rewards) -> dict:
+        """Rewards, observations and step counts of the lanes that go on (``goes_on``); their
+        step infos, as arrays over all lanes (meaningful at ``goes_on``)."""
+        first, table = self._bases[0], self._table
+        states = self._lane_states(occupancy)
+        every = goes_on.all()
+        if every:
+            table.steps += 1
         else:
-            rewards[lanes] = -(t1 - t0) * first._time_reward_scale
-            mass_fraction = np.ones(len(lanes))
-        self._observations[lanes] = states.T
+            table.steps[goes_on] += 1
+        u = first.units
+        if self._fuel_optimal:
+            # math.log, as the scalar path (numpy's log rounds differently in the last bit).
+            ratio = (states[6] / mass_before).tolist()
+            step_rewards = first._exhaust_velocity_m_s * np.fromiter(
+                map(math.log, ratio), float, self.num_envs
+            )
+            mass_kg = states[6] * u.mass_kg
+        else:
+            step_rewards = -(t1 - t0) * first._time_reward_scale
+            mass_kg = np.full(self.num_envs, u.mass_kg)
         e_r, e_v = first._target.errors_many(states, t1)
-        mass_kg = mass_fraction * u.mass_kg
-        infos = {
+        if every:
+            rewards[:] = step_rewards
+            self._observations[:] = states.T
+        else:
+            rewards[goes_on] = step_rewards[goes_on]
+            self._observations[goes_on] = states.T[goes_on]
+        return {
             "time_of_flight_s": t1 * u.time_s,
             "position_error_m": e_r * u.length_m,
             "velocity_error_m_s": e_v * u.velocity_m_s,
             "mass_kg": mass_kg,
             "final_mass_fraction": mass_kg / first.scenario.mass_kg,
         }
-        return lanes, infos, ending
+
+    def _after_wrapped_results(self, goes_on, values: dict, rewards) -> list:
+        """The step results, as the environment returns them, of the lanes that go on and have
+        a wrapper acting after the step: it runs on them lane by lane."""
+        results = []
+        for i in np.flatnonzero(goes_on & self._after_mask).tolist():
+            info = {key: float(value[i]) for key, value in values.items()}
+            observation = self._observations[i].copy()
+            results.append((i, (observation, float(rewards[i]), False, False, info)))
+        return results
 
     @property
     def observations(self) -> np.ndarray:
@@ -447,11 +534,19 @@ class BatchedVectorEnv(VectorEnv):
         step infos and the other lanes' infos; the step keys are filled as arrays, the rest (the
         end of an episode, resets) lane by lane as Gymnasium's own vector envs do."""
         array_lanes, array_values = array_infos
+        n = self.num_envs
+        if not lane_infos and not infos and len(array_lanes) == n:
+            # Every lane went on along the array path: the common step.
+            out: dict = {}
+            for key in STEP_INFO_KEYS:
+                out[key] = array_values[key]
+                out[f"_{key}"] = np.ones(n, dtype=bool)
+            return out
         step_lanes = [(i, info) for i, info in lane_infos if info.keys() == _STEP_INFO_KEY_SET]
         others = [(i, info) for i, info in lane_infos if info.keys() != _STEP_INFO_KEY_SET]
         if len(array_lanes) or step_lanes:
-            mask = np.zeros(self.num_envs, dtype=bool)
-            values = np.zeros((len(STEP_INFO_KEYS), self.num_envs))
+            mask = np.zeros(n, dtype=bool)
+            values = np.zeros((len(STEP_INFO_KEYS), n))
             if len(array_lanes):
                 mask[array_lanes] = True
                 for row, key in zip(values, STEP_INFO_KEYS, strict=True):
@@ -468,7 +563,6 @@ class BatchedVectorEnv(VectorEnv):
             infos = self._add_info(infos, info, i)
         return infos
 
-    # ----------------------------------------------------------------------------------------
     # ----------------------------------------------------------------------------------------
     def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
         """Call a sub-environment method (or read an attribute) on every lane; a tuple of results.
@@ -521,6 +615,21 @@ def _split_step_chain(lane: gym.Env) -> list:
         chain.append(lane)
         lane = lane.env
     return chain
+
+
+# The split-step base class's pass-through halves, by name: the wrappers are a layer above the
+# environments, which therefore do not import them.
+_PASS_THROUGH_MODULE = "spacegc_envs.wrappers._common"
+
+
+def _acts(wrapper: gym.Env, half: str) -> bool:
+    """Whether ``wrapper``'s ``half`` (``"step_before"`` / ``"step_after"``) does anything, that
+    is, is not SplitStepWrapper's own pass-through."""
+    method = getattr(type(wrapper), half)
+    return not (
+        getattr(method, "__module__", None) == _PASS_THROUGH_MODULE
+        and getattr(method, "__qualname__", None) == f"SplitStepWrapper.{half}"
+    )
 
 
 class GTOC11VectorEnv(BatchedVectorEnv):
