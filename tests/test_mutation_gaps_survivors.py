@@ -1,0 +1,198 @@
+"""Tests for the mutants that survived the measured mutation runs of the physics core
+(``dynamics.py``, ``envs/control_modes.py``, ``envs/events.py``, ``astro.py``, the uncertainty
+wrappers; docs/mutation.md), after ``tests/test_mutation_gaps_core.py``.
+
+Expected values are computed here from the module docs or from independent sources (numpy
+formulas, textbook values, conserved quantities), never read back from the code under test.
+"""
+
+from __future__ import annotations
+
+import math
+
+import heyoka as hy
+import lamberthub
+import numpy as np
+import pytest
+
+from spacegc_envs.astro import (
+    LambertDegenerateError,
+    inertial_to_rotating,
+    jacobi_integral,
+    lambert_delta_v,
+    orbital_energy,
+    propagate_kepler,
+    rotating_to_inertial,
+)
+from spacegc_envs.dynamics import NonDimensionalConstants, make_integrator, state_variables
+
+
+def textbook_rhs(omega, c_t, c_m, state, throttle, direction):
+    """The dynamics module doc's equations, with numpy cross products."""
+    r, v = np.asarray(state[:3]), np.asarray(state[3:6])
+    mass = state[6] if c_m is not None else 1.0
+    w = np.array([0.0, 0.0, omega])
+    a = (
+        -r / np.linalg.norm(r) ** 3
+        - 2.0 * np.cross(w, v)
+        - np.cross(w, np.cross(w, r))
+        + c_t / mass * throttle * np.asarray(direction)
+    )
+    out = [*v, *a]
+    if c_m is not None:
+        out.append(-c_m * throttle)
+    return np.array(out)
+
+
+# -- dynamics.make_integrator ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("given", ["throttle", "direction"])
+def test_make_integrator_with_half_a_control_is_zero_order_hold(given):
+    # The control is zero-order hold unless both the throttle and the direction are given.
+    constants = NonDimensionalConstants(0.3, 0.02, 0.01)
+    if given == "throttle":
+        ta = make_integrator(constants, throttle=hy.expression(0.5))
+    else:
+        ta = make_integrator(constants, direction=tuple(hy.expression(c) for c in (0, 0, 1.0)))
+    assert len(ta.pars) == 4
+    state = [1.5, 0.2, -0.1, 0.1, 0.7, 0.05, 0.8]
+    pars = [0.6, 0.0, 1.0, 0.0]
+    rhs = hy.cfunc([f for _, f in ta.sys], state_variables(7))
+    np.testing.assert_allclose(
+        rhs(state, pars=pars),
+        textbook_rhs(0.3, 0.02, 0.01, state, 0.6, [0.0, 1.0, 0.0]),
+        rtol=1e-13,
+    )
+
+
+@pytest.mark.parametrize("compact_mode", [False, True])
+def test_batch_integrator_compact_mode_is_passed_on(compact_mode):
+    constants = NonDimensionalConstants(0.0, 0.02, None)
+    ta = make_integrator(constants, batch_size=2, compact_mode=compact_mode)
+    assert type(ta).__name__ == "taylor_adaptive_batch_dbl"
+    assert ta.compact_mode is compact_mode
+
+
+# -- astro: Kepler propagation on the hyperbolic (perifocal) path ----------------------------------
+
+
+def two_body_reference(r0, v0, dt, mu):
+    """The state after ``dt`` from heyoka's Taylor integrator (tol = eps, high accuracy)."""
+    x, y, z, vx, vy, vz = hy.make_vars("x", "y", "z", "vx", "vy", "vz")
+    k = -hy.par[0] * hy.sum([x * x, y * y, z * z]) ** -1.5
+    ta = hy.taylor_adaptive(
+        [(x, vx), (y, vy), (z, vz), (vx, k * x), (vy, k * y), (vz, k * z)],
+        [*r0, *v0],
+        pars=[mu],
+        high_accuracy=True,
+    )
+    ta.propagate_until(dt)
+    return ta.state[:3].copy(), ta.state[3:].copy()
+
+
+@pytest.mark.parametrize(
+    ("r0", "v0", "dt", "mu", "rtol"),
+    [
+        # Fast, nearly radial hyperbolic flyby with |h| = 1 exactly (20 * 0.05 rounds to 1.0).
+        ((20.0, 0.0, 0.0), (-3.0, 0.05, 0.0), 12.0, 1.0, 1e-14),
+        # The same kind of flyby in SI units (mu of the Earth): the semi-latus rectum is h^2 / mu.
+        ((7e6, 1e5, 0.0), (2e4, 300.0, 0.0), 2000.0, 3.986004418e14, 1e-14),
+        # Nearly radial and nearly parabolic (v^2 = (2 / r)(1 + 1e-8)): through periapsis the
+        # hyperbolic Kepler equation is ill-conditioned and universal variables are used.
+        ((10.0, 0.0, 0.0), (-math.sqrt(0.2 * (1 + 1e-8) - 0.03**2), 0.03, 0.0), 20.0, 1.0, 1e-12),
+    ],
+)
+def test_near_radial_hyperbolic_arcs_match_a_taylor_integration(r0, v0, dt, mu, rtol):
+    want_r, want_v = two_body_reference(r0, v0, dt, mu)
+    r, v = propagate_kepler(r0, v0, dt, mu)
+    assert np.max(np.abs(r - want_r)) <= rtol * np.linalg.norm(want_r)
+    assert np.max(np.abs(v - want_v)) <= rtol * np.linalg.norm(want_v)
+
+
+# -- astro: frame changes and integrals keep float64 for any input dtype ---------------------------
+
+
+def rotation_z(angle):
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@pytest.mark.parametrize("dtype", [np.int64, np.float32])
+def test_frame_changes_of_integer_and_float32_arrays_are_float64(dtype):
+    # The module doc: r = R(wt) r_rot, v = R(wt)(v_rot + W x r_rot); its inverse.
+    omega = 0.37
+    r = np.array([[3, -2, 1], [1, 4, -5]]).astype(dtype)
+    v = np.array([[-1, 2, 2], [3, 0, -1]]).astype(dtype)
+    t = np.array([0.5, -2.25]).astype(np.float32 if dtype is np.float32 else np.int64)
+    r64, v64, t64 = r.astype(np.float64), v.astype(np.float64), t.astype(np.float64)
+    w = np.array([0.0, 0.0, omega])
+    want_r = np.stack([rotation_z(omega * t64[i]) @ r64[i] for i in range(2)])
+    want_v = np.stack(
+        [rotation_z(omega * t64[i]) @ (v64[i] + np.cross(w, r64[i])) for i in range(2)]
+    )
+    got_r, got_v = rotating_to_inertial(r, v, t, omega)
+    assert got_r.dtype == np.float64 and got_v.dtype == np.float64
+    np.testing.assert_allclose(got_r, want_r, rtol=1e-15, atol=1e-15)
+    np.testing.assert_allclose(got_v, want_v, rtol=1e-15, atol=1e-15)
+    # The inverse, from integer / float32 inertial states.
+    back_r, back_v = inertial_to_rotating(r, v, t, omega)
+    want_br = np.stack([rotation_z(-omega * t64[i]) @ r64[i] for i in range(2)])
+    want_bv = np.stack(
+        [rotation_z(-omega * t64[i]) @ v64[i] - np.cross(w, want_br[i]) for i in range(2)]
+    )
+    assert back_r.dtype == np.float64 and back_v.dtype == np.float64
+    np.testing.assert_allclose(back_r, want_br, rtol=1e-15, atol=1e-15)
+    np.testing.assert_allclose(back_v, want_bv, rtol=1e-15, atol=1e-15)
+
+
+def test_integrals_of_float32_states_are_computed_in_float64():
+    r = np.array([1.1, -0.3, 0.2], dtype=np.float32)
+    v = np.array([0.1, 0.9, -0.05], dtype=np.float32)
+    r64, v64 = r.astype(np.float64), v.astype(np.float64)
+    mu, omega = 1.0, 0.37
+    energy = 0.5 * (v64 @ v64) - mu / math.sqrt(r64 @ r64)
+    jacobi = energy - 0.5 * omega**2 * (r64[0] ** 2 + r64[1] ** 2)
+    assert orbital_energy(r, v, mu) == pytest.approx(energy, rel=1e-15)
+    assert jacobi_integral(r, v, mu, omega) == pytest.approx(jacobi, rel=1e-15)
+
+
+# -- astro.lambert_delta_v -------------------------------------------------------------------------
+
+
+def test_lambert_delta_v_takes_the_cheaper_sense_of_lamberthubs_two_arcs():
+    # lamberthub's Izzo solver (an independent implementation) gives both senses of motion;
+    # without a plane_normal the cheaper total dv1 + dv2 is returned, as a pair.
+    rng = np.random.default_rng(3)
+    discriminating = 0
+    for _ in range(30):
+        r1, r2, v1, v2 = (rng.normal(size=3) for _ in range(4))
+        tof = 10 ** rng.uniform(-0.5, 0.8)
+        costs = []
+        for prograde in (True, False):
+            w1, w2 = lamberthub.izzo2015(
+                1.0, r1, r2, tof, prograde=prograde, rtol=1e-14, atol=1e-14, maxiter=200
+            )
+            costs.append((np.linalg.norm(w1 - v1), np.linalg.norm(v2 - w2)))
+        a, b = costs
+        want = a if a[0] + a[1] <= b[0] + b[1] else b
+        np.testing.assert_allclose(lambert_delta_v(r1, v1, r2, v2, tof, 1.0), want, rtol=1e-9)
+        # Cases where ranking by one component alone would choose the other arc.
+        other = b if want is a else a
+        discriminating += (2 * want[1] > other[0] + other[1]) or (2 * want[0] > sum(other))
+    assert discriminating >= 3
+
+
+def test_lambert_delta_v_with_a_plane_normal_names_its_inputs():
+    r1, r2 = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)
+    with pytest.raises(ValueError) as excinfo:
+        lambert_delta_v(r1, (1.0, 2.0), r2, (0.0, 0.0, 0.0), 1.0, 1.0, plane_normal=(0, 0, 1.0))
+    assert str(excinfo.value) == "v1 must be a 3-vector, got (1.0, 2.0)"
+    with pytest.raises(ValueError) as excinfo:
+        lambert_delta_v(r1, (0.0, 0.0, 0.0), r2, (1.0,), 1.0, 1.0, plane_normal=(0, 0, 1.0))
+    assert str(excinfo.value) == "v2 must be a 3-vector, got (1.0,)"
+    # A plane_normal in the transfer plane (here the x-y plane) leaves the sense undefined,
+    # and the message names plane_normal, not the prograde flag.
+    with pytest.raises(LambertDegenerateError) as excinfo:
+        lambert_delta_v(r1, (0, 1.0, 0), r2, (-1.0, 0, 0), 1.0, 1.0, plane_normal=(1.0, 1.0, 0))
+    assert str(excinfo.value).startswith("plane_normal lies in the transfer plane")
