@@ -188,6 +188,14 @@ class BatchedVectorEnv(VectorEnv):
         )
         self._step_interval, self._time_limit = first._step_interval, first._time_limit
         self._step_limit, self._fuel_optimal = first._step_limit, first._fuel_optimal
+        self._any_after = bool(self._after_mask.any())
+        self._all_lanes = np.arange(num_envs)
+        # The parameter rows the array path writes: (throttle, direction) in zero-order hold,
+        # (perturbation, engine, thrust error) in integrated mode.
+        self._controls = np.empty(
+            (4 if policy.name != "integrated" else policy.action_dim + 4, num_envs)
+        )
+        self._coast_direction = np.array([[1.0], [0.0], [0.0]])
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -302,27 +310,39 @@ class BatchedVectorEnv(VectorEnv):
         array_infos: tuple = ((), {})
         results = []
         if self._array_path:
-            goes_on = (codes == TIME_LIMIT) & (t1 < self._time_limit)
-            goes_on &= table.steps + 1 < self._step_limit
+            goes_on = t1 < self._time_limit
+            goes_on &= table.steps < self._step_limit - 1
+            if codes is not None:
+                goes_on &= codes == TIME_LIMIT
             if active is not None:
                 goes_on &= active
-            if goes_on.any():
-                values = self._finish_array_step(goes_on, t0, t1, mass_before, occupancy, rewards)
-                results = self._after_wrapped_results(goes_on, values, rewards)
-                on_array = goes_on & ~self._after_mask
-                lanes = np.flatnonzero(on_array)
-                if len(lanes) == n:
-                    array_infos = (lanes, values)
-                elif len(lanes):
-                    array_infos = (lanes, {key: v[lanes] for key, v in values.items()})
+            every = bool(goes_on.all())
+            if every or goes_on.any():
+                values = self._finish_array_step(
+                    goes_on, every, t0, t1, mass_before, occupancy, rewards
+                )
+                if self._any_after:
+                    results = self._after_wrapped_results(goes_on, values, rewards)
+                    on_array = goes_on & ~self._after_mask
+                    every = False
+                else:
+                    on_array = goes_on
+                if every:
+                    array_infos = (self._all_lanes, values)
+                else:
+                    lanes = np.flatnonzero(on_array)
+                    if len(lanes):
+                        array_infos = (lanes, {key: v[lanes] for key, v in values.items()})
             ending = ~goes_on if active is None else active & ~goes_on
-            for i in np.flatnonzero(ending).tolist():
+            for i in [] if every else np.flatnonzero(ending).tolist():
                 mass = 1.0 if mass_before is None else float(mass_before[i])
                 start = (float(t0[i]), float(t_next[i]), mass)
-                results.append((i, envs[i]._finish_step(start, int(codes[i]))))
+                code = TIME_LIMIT if codes is None else int(codes[i])
+                results.append((i, envs[i]._finish_step(start, code)))
         else:
             for i, start in starts.items():
-                results.append((i, envs[i]._finish_step(start, int(codes[i]))))
+                code = TIME_LIMIT if codes is None else int(codes[i])
+                results.append((i, envs[i]._finish_step(start, code)))
 
         finals = []
         for i, result in results:
@@ -349,7 +369,9 @@ class BatchedVectorEnv(VectorEnv):
             )
         bound = 1.0 + control.ACTION_BOUND_TOLERANCE
         # False for NaN as well as for out-of-range values.
-        valid = ((actions >= -bound) & (actions <= bound)).all(axis=1)
+        if active is None and (np.abs(actions) <= bound).all():
+            return
+        valid = (np.abs(actions) <= bound).all(axis=1)
         if active is not None:
             valid |= ~active
         if not valid.all():
@@ -362,7 +384,7 @@ class BatchedVectorEnv(VectorEnv):
     # Where the lanes are: the far-stage batch (lane i in column i) or a column of the
     # near-surface pool. ``occupancy`` is the pool's (batch, columns, lanes), [] when empty.
     def _lane_times(self, occupancy) -> np.ndarray:
-        times = np.array(self._times)
+        times = self._times.copy()
         for batch, columns, lanes in occupancy:
             times[lanes] = batch.time[columns]
         return times
@@ -393,25 +415,24 @@ class BatchedVectorEnv(VectorEnv):
         if active is not None:
             # The resetting lanes' actions are ignored (and may be anything).
             actions = np.where(active[:, None], actions, 0.0)
+        pars = self._controls
         if policy.name == "zoh":
             throttle, direction = control.actions_to_controls(actions, self._fuel_optimal)
-            off = (throttle == 0.0) | ~table.engine_on
-            pars = np.empty((4, self.num_envs))
-            pars[0] = np.where(off, 0.0, throttle)
+            off = throttle == 0.0
+            off |= table.engine_off
+            pars[0] = throttle
             # The thrust error is added as in the scalar path (which also turns -0.0 into 0.0).
-            direction += table.thrust_error
-            pars[1] = np.where(off, 1.0, direction[0])
-            pars[2] = np.where(off, 0.0, direction[1])
-            pars[3] = np.where(off, 0.0, direction[2])
+            np.add(direction, table.thrust_error, out=pars[1:])
+            if off.any():
+                np.copyto(pars[0], 0.0, where=off)
+                np.copyto(pars[1:], self._coast_direction, where=off)
         else:  # integrated: the held perturbation in pre-activation space
             n_a = policy.action_dim
             bound = 1.0 - policy.ACTION_MARGIN
-            held = np.clip(actions, -bound, bound).T
-            pars = np.empty((n_a + 4, self.num_envs))
-            for k in range(n_a):
-                # math.atanh, as the scalar path (numpy's arctanh rounds differently).
-                pars[k] = np.fromiter(map(math.atanh, held[k].tolist()), float, self.num_envs)
-            pars[:n_a] -= z
+            held = np.clip(actions.T, -bound, bound).ravel().tolist()
+            # math.atanh, as the scalar path (numpy's arctanh rounds differently).
+            delta = np.fromiter(map(math.atanh, held), float, len(held))
+            np.subtract(delta.reshape(n_a, self.num_envs), z, out=pars[:n_a])
             pars[n_a] = table.engine_on
             pars[n_a + 1 :] = table.thrust_error
         rows = pars.shape[0]
@@ -426,14 +447,25 @@ class BatchedVectorEnv(VectorEnv):
             chosen = slice(None) if active is None else active[lanes]
             batch.pars[:rows, columns[chosen]] = pars[:, lanes[chosen]]
 
-    def _integrate(self, active, t_next: np.ndarray) -> np.ndarray:
+    def _integrate(self, active, t_next: np.ndarray) -> np.ndarray | None:
         """Propagate the stepped lanes to ``t_next`` in their stages' batches, handing lanes over
         between a landing's stages as their events fire; each lane's final heyoka outcome (one
-        of the stage it ends in: time limit, step limit or a terminal event)."""
+        of the stage it ends in: time limit, step limit or a terminal event), or ``None`` when
+        every lane reached ``t_next`` in the far stage (the usual step)."""
         table, limit = self._table, self._taylor_step_limit
-        codes = np.full(self.num_envs, TIME_LIMIT, dtype=np.int64)
-        pending = np.ones(self.num_envs, dtype=bool) if active is None else active.copy()
+        if active is None and not self._pool_in_use():
+            outcomes = propagate_columns(self._batch, None, t_next, limit)
+            if outcomes is None:
+                return None
+            codes = np.full(self.num_envs, TIME_LIMIT, dtype=np.int64)
+            pending = np.ones(self.num_envs, dtype=bool)
+            self._settle(0, self._all_lanes, outcomes, codes, pending)
+        else:
+            codes = np.full(self.num_envs, TIME_LIMIT, dtype=np.int64)
+            pending = np.ones(self.num_envs, dtype=bool) if active is None else active.copy()
         for _ in range(_MAX_HANDOVERS):
+            if not pending.any():
+                return codes
             far = pending & (table.stage == 0)
             if far.any():
                 lanes = np.flatnonzero(far)
@@ -450,17 +482,21 @@ class BatchedVectorEnv(VectorEnv):
                                 batch, columns[chosen], t_next[lanes], limit
                             )
                             self._settle(1, lanes, outcomes, codes, pending)
-            if not pending.any():
-                return codes
         raise RuntimeError(
             f"lanes {np.flatnonzero(pending).tolist()} changed stage more than {_MAX_HANDOVERS} "
             "times in one step"
         )
 
+    def _pool_in_use(self) -> bool:
+        return self._pool is not None and bool(self._pool.occupancy())
+
     def _settle(self, stage: int, lanes, outcomes, codes, pending) -> None:
-        """Record the outcomes of ``lanes`` integrated in ``stage``; a lane at a hand-over event
-        moves to the other stage at the event (its environment's own _enter_stage) and stays
-        pending, to go on there in this step."""
+        """Record the outcomes of ``lanes`` integrated in ``stage`` (``None``: all reached their
+        step end); a lane at a hand-over event moves to the other stage at the event (its
+        environment's own _enter_stage) and stays pending, to go on there in this step."""
+        if outcomes is None:
+            pending[lanes] = False
+            return
         handovers = self._handovers[stage]
         moving = np.zeros(len(lanes), dtype=bool)
         for code in handovers:
@@ -472,12 +508,11 @@ class BatchedVectorEnv(VectorEnv):
             env = self._bases[i]
             env._enter_stage(handovers[code], env._integrator.time, env._state)
 
-    def _finish_array_step(self, goes_on, t0, t1, mass_before, occupancy, rewards) -> dict:
-        """Rewards, observations and step counts of the lanes that go on (``goes_on``); their
-        step infos, as arrays over all lanes (meaningful at ``goes_on``)."""
+    def _finish_array_step(self, goes_on, every, t0, t1, mass_before, occupancy, rewards):
+        """Rewards, observations and step counts of the lanes that go on (``goes_on``; ``every``:
+        all lanes); their step infos, as arrays over all lanes (meaningful at ``goes_on``)."""
         first, table = self._bases[0], self._table
         states = self._lane_states(occupancy)
-        every = goes_on.all()
         if every:
             table.steps += 1
         else:
@@ -538,9 +573,10 @@ class BatchedVectorEnv(VectorEnv):
         if not lane_infos and not infos and len(array_lanes) == n:
             # Every lane went on along the array path: the common step.
             out: dict = {}
-            for key in STEP_INFO_KEYS:
+            masks = np.ones((len(STEP_INFO_KEYS), n), dtype=bool)
+            for key, mask in zip(STEP_INFO_KEYS, masks, strict=True):
                 out[key] = array_values[key]
-                out[f"_{key}"] = np.ones(n, dtype=bool)
+                out[f"_{key}"] = mask
             return out
         step_lanes = [(i, info) for i, info in lane_infos if info.keys() == _STEP_INFO_KEY_SET]
         others = [(i, info) for i, info in lane_infos if info.keys() != _STEP_INFO_KEY_SET]

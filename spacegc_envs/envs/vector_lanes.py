@@ -76,13 +76,14 @@ class BatchLane:
         codes = propagate_columns(
             self._batch, np.array([self._index]), np.array([t], dtype=float), max_steps
         )
-        return (int(codes[0]),)
+        return (TIME_LIMIT if codes is None else int(codes[0]),)
 
 
-def propagate_columns(batch, columns: np.ndarray, targets: np.ndarray, max_steps: int):
-    """Integrate the ``columns`` (indices) of ``batch`` to their ``targets``, the other columns
-    held where they are, each in at most ``max_steps`` Taylor steps; the heyoka outcome of each
-    column (an int array like ``columns``; ``step_limit`` for one that ran out of steps).
+def propagate_columns(batch, columns, targets: np.ndarray, max_steps: int):
+    """Integrate the ``columns`` (indices, or ``None`` for all) of ``batch`` to their ``targets``,
+    the other columns held where they are, each in at most ``max_steps`` Taylor steps; the heyoka
+    outcome of each column (an int array like ``targets``; ``step_limit`` for one that ran out of
+    steps), or ``None`` when every column reached its target.
 
     A lane that reaches its target (the usual case) is seen from its time alone: heyoka's
     per-lane results (a Python tuple each) are read only when some lane stopped short of its
@@ -90,11 +91,18 @@ def propagate_columns(batch, columns: np.ndarray, targets: np.ndarray, max_steps
     time, to the last bit of the double-length time, would read as no event: a coincidence of
     probability about 1e-16 per step."""
     times = batch.time  # a live view
-    all_targets = np.array(times)
-    all_targets[columns] = targets
-    batch.propagate_until(all_targets, max_steps=max_steps)
-    if (times[columns] == targets).all():
-        return np.full(len(columns), TIME_LIMIT, dtype=np.int64)
+    if columns is None:
+        all_targets = targets.copy()
+        batch.propagate_until(all_targets, max_steps=max_steps)
+        if (times == targets).all():
+            return None
+        columns = np.arange(len(targets))
+    else:
+        all_targets = times.copy()
+        all_targets[columns] = targets
+        batch.propagate_until(all_targets, max_steps=max_steps)
+        if (times[columns] == targets).all():
+            return None
     outcomes = np.full(len(columns), TIME_LIMIT, dtype=np.int64)
     running = np.ones(len(columns), dtype=bool)
     steps_taken = np.zeros(len(columns), dtype=np.int64)
@@ -105,9 +113,7 @@ def propagate_columns(batch, columns: np.ndarray, targets: np.ndarray, max_steps
         # .value: a tenth of the cost of int() on heyoka's outcome enum.
         codes = np.array([results[c][0].value for c in active_columns], dtype=np.int64)
         steps_taken[active] += np.array([results[c][3] for c in active_columns], dtype=np.int64)
-        codes[(codes == STEP_LIMIT) & (steps_taken[active] < max_steps)] = (
-            _STOPPED_FOR_ANOTHER_LANE
-        )
+        codes[(codes == STEP_LIMIT) & (steps_taken[active] < max_steps)] = _STOPPED_FOR_ANOTHER_LANE
         done = codes != _STOPPED_FOR_ANOTHER_LANE
         outcomes[active[done]] = codes[done]
         # Held where they stopped while the other lanes go on.
@@ -117,9 +123,7 @@ def propagate_columns(batch, columns: np.ndarray, targets: np.ndarray, max_steps
         if not running.any():
             return outcomes
         # The lane with the fewest steps left bounds the call; the others resume in the next.
-        batch.propagate_until(
-            all_targets, max_steps=max_steps - int(steps_taken[running].max())
-        )
+        batch.propagate_until(all_targets, max_steps=max_steps - int(steps_taken[running].max()))
     raise RuntimeError(
         f"the batch integration of columns {columns[running].tolist()} did not reach the step "
         f"end in {_MAX_PROPAGATION_CALLS} calls"
@@ -136,6 +140,7 @@ class LaneTable:
         self.needs_reset = np.ones(n, dtype=bool)
         self.steps = np.zeros(n, dtype=np.int64)
         self.engine_on = np.ones(n, dtype=bool)
+        self.engine_off = np.zeros(n, dtype=bool)
         self.thrust_error = np.zeros((3, n))
         self.pool_batch = np.full(n, -1, dtype=np.int64)
         self.pool_column = np.full(n, -1, dtype=np.int64)
@@ -230,6 +235,7 @@ class LaneEnvMixin:
     def _record_actuator(self) -> None:
         control, table, i = self._control, self._lane_table, self._lane_index
         table.engine_on[i] = control.engine_on
+        table.engine_off[i] = not control.engine_on
         table.thrust_error[:, i] = control.thrust_error
 
     def set_actuator_error(self, **kwargs: Any) -> None:
