@@ -291,3 +291,20 @@ def test_sweep_is_stored_resumed_and_its_best_written_as_a_direct_solution(tmp_p
     assert np.linalg.norm(z[-1, 3:6] - target[3:6]) * units.velocity_m_s < 1e-5
     assert z[-1, 6] == pytest.approx(solution.final_mass_fraction, abs=1e-9)
     assert solution.reflown_check["event_converged"]
+
+
+def test_working_set_of_altitude_points_gives_the_same_landing(coarse):
+    """Only the points within 200 m of the bound as SLSQP constraints (most are kilometres up):
+    the same solution as with all of them, and the violation still measured at every point."""
+    report, _ = coarse
+    from spacegc_envs.expert.direct import constrained_landing
+
+    few, _ = constrained_landing(
+        "67p", segments=SEGMENTS, nodes=NODES, checks=CHECKS, fine=20, active_margin_m=200.0
+    )
+    assert few["feasible"] and few["converged_landing"]
+    assert 0 < few["active_points"] < SEGMENTS * CHECKS - 1
+    assert few["final_mass_fraction"] == pytest.approx(report["final_mass_fraction"], abs=1e-8)
+    assert few["min_altitude_at_constraint_points_m"] >= few["event_level_m"] - 1e-4
+    with pytest.raises(ValueError, match=r"active_margin_m.*-1"):
+        constrained_landing("67p", segments=SEGMENTS, nodes=NODES, active_margin_m=-1.0)

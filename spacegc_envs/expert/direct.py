@@ -97,6 +97,7 @@ class DirectTranscription:
         min_altitude_m: float | None = None,
         altitude=None,
         checks: int = 1,
+        active_margin_m: float | None = None,
     ) -> None:
         """``phi_bound``: |phi| <= phi_bound (None: unbounded). Default: unbounded for the
         time-optimal case, pi/2 for the mass cases (see the module docstring).
@@ -120,6 +121,15 @@ class DirectTranscription:
         self.M = nodes
         self.K = segments // nodes
         self.checks = checks
+        # A working set for the altitude bound: only the points within this margin of it (at the
+        # start, and any that come within it) are SLSQP constraints; all are checked at the end.
+        # SLSQP's dense subproblem dominates the cost, and most points are kilometres up.
+        if active_margin_m is not None and not (
+            np.isfinite(active_margin_m) and active_margin_m > 0
+        ):
+            raise ValueError(f"active_margin_m must be positive, got {active_margin_m!r}")
+        self.active_margin_m = None if active_margin_m is None else float(active_margin_m)
+        self.active_points = None
         self.problem = problem
         self.N = segments
         self.n = problem.n
@@ -415,45 +425,70 @@ class DirectTranscription:
             {"type": "eq", "fun": lambda w: defects(w)[0], "jac": lambda w: defects(w)[1]},
             {"type": "eq", "fun": terminal, "jac": terminal_jac},
         ]
-        if self.min_altitude_m is not None:
-            length = p.scenario.units.length_m
+        length = p.scenario.units.length_m
+        margin = self.active_margin_m
+        bound = self.min_altitude_m
+        state = {"active": None}  # None: every constraint point
+        if bound is not None and margin is not None:
+            state["active"] = np.flatnonzero(self.altitudes_m(defects(w0)[2]) < bound + margin)
 
-            def altitude_cache(w):
-                key = w.tobytes()
-                if cache.get("altitude_key") != key:
-                    _, _, positions, positions_jac = defects(w)
-                    value, gradient = self._altitude_and_gradient(positions)
-                    cache["altitude_key"] = key
-                    cache["altitude"] = (
-                        (value - self.min_altitude_m) / length,
-                        np.einsum("pi,piw->pw", gradient, positions_jac) / length,
-                    )
-                return cache["altitude"]
+        def altitude_cache(w):
+            active = state["active"]
+            key = (w.tobytes(), None if active is None else active.tobytes())
+            if cache.get("altitude_key") != key:
+                _, _, positions, positions_jac = defects(w)
+                if active is not None:
+                    positions, positions_jac = positions[active], positions_jac[active]
+                value, gradient = self._altitude_and_gradient(positions)
+                cache["altitude_key"] = key
+                cache["altitude"] = (
+                    (value - bound) / length,
+                    np.einsum("pi,piw->pw", gradient, positions_jac) / length,
+                )
+            return cache["altitude"]
 
-            constraints.append(
-                {
-                    "type": "ineq",
-                    "fun": lambda w: altitude_cache(w)[0],
-                    "jac": lambda w: altitude_cache(w)[1],
-                }
+        w_start_ = w0
+        iterations = 0
+        for _ in range(4):
+            these = list(constraints)
+            if bound is not None and (state["active"] is None or state["active"].size):
+                these.append(
+                    {
+                        "type": "ineq",
+                        "fun": lambda w: altitude_cache(w)[0],
+                        "jac": lambda w: altitude_cache(w)[1],
+                    }
+                )
+            result = minimize(
+                objective,
+                w_start_,
+                jac=True,
+                method="SLSQP",
+                bounds=bounds,
+                constraints=these,
+                options={"maxiter": max(1, maxiter - iterations), "ftol": ftol},
             )
-        result = minimize(
-            objective,
-            w0,
-            jac=True,
-            method="SLSQP",
-            bounds=bounds,
-            constraints=constraints,
-            options={"maxiter": maxiter, "ftol": ftol},
-        )
+            iterations += int(result.nit)
+            if state["active"] is None:
+                break
+            # A working set: the points within ``margin`` of the bound at the start. Points that
+            # came within it during the solve join, and the solve goes on from where it was.
+            near = np.flatnonzero(self.altitudes_m(defects(result.x)[2]) < bound + margin)
+            missing = np.setdiff1d(near, state["active"])
+            if missing.size == 0 or iterations >= maxiter:
+                break
+            state["active"] = np.union1d(state["active"], missing)
+            w_start_ = result.x
+        self.active_points = None if state["active"] is None else int(state["active"].size)
         _, controls_, tf_ = self.unpack(result.x)
         nodes_ = self.trajectory(result.x)
         max_defect = float(
             max(np.max(np.abs(defects(result.x)[0])), np.max(np.abs(terminal(result.x))))
         )
-        if self.min_altitude_m is not None:
-            # The altitude constraint's violation counts too (non-dimensional, as the defects).
-            low = float(np.min(altitude_cache(result.x)[0]))
+        if bound is not None:
+            # The altitude constraint's violation counts too (non-dimensional, as the defects),
+            # at every constraint point, in the working set or not.
+            low = float(np.min(self.altitudes_m(defects(result.x)[2]) - bound)) / length
             max_defect = max(max_defect, -low)
         objective_value = tf_ if p.time_optimal else float(nodes_[-1, 6])
         if energy:
@@ -467,7 +502,7 @@ class DirectTranscription:
             max_defect=max_defect,
             success=bool(result.success and max_defect <= FEASIBILITY_TOL),
             message=str(result.message),
-            iterations=int(result.nit),
+            iterations=iterations,
         )
 
 
@@ -862,6 +897,7 @@ def constrained_landing(
     previous: DirectResult | None = None,
     restore: bool = True,
     restore_maxiter: int = 100,
+    active_margin_m: float | None = None,
 ) -> tuple[dict, DirectResult]:
     """A feasible state-constrained direct solution of a landing, and its check.
 
@@ -890,7 +926,9 @@ def constrained_landing(
     The report says whether the result is feasible (violation <= :data:`FEASIBILITY_TOL`),
     whether SLSQP's optimality test passed (``slsqp_converged``), and checks the result twice: on
     the transcription's arcs and re-flown from x0 (``reflown``, :func:`reflight`);
-    ``converged_landing`` is :func:`counts_as_landing`.
+    ``converged_landing`` is :func:`counts_as_landing`. ``active_margin_m``: the altitude bound
+    as a working set (:class:`DirectTranscription`): only the points within that margin of it are
+    SLSQP's constraints, all are checked.
     """
     import time
 
@@ -920,7 +958,13 @@ def constrained_landing(
     if not (np.isfinite(tf) and tf > 0.0):
         raise ValueError(f"tf_h must be a positive number of hours, got {tf_h!r}")
     transcription = DirectTranscription(
-        problem, segments, nodes=nodes, min_altitude_m=bound, altitude=altitude, checks=checks
+        problem,
+        segments,
+        nodes=nodes,
+        min_altitude_m=bound,
+        altitude=altitude,
+        checks=checks,
+        active_margin_m=active_margin_m,
     )
     began = time.perf_counter()
     stages = {}
@@ -1018,6 +1062,8 @@ def constrained_landing(
         **stages,
         "iterations": result.iterations,
         "slsqp_message": result.message,
+        "active_margin_m": active_margin_m,
+        "active_points": transcription.active_points,
         "restoration": restoration,
         "seconds": seconds,
     }
@@ -1237,6 +1283,12 @@ def main(argv: list[str] | None = None) -> int:
         "--no-restore", action="store_true", help="no feasibility-restoring pass after SLSQP"
     )
     parser.add_argument(
+        "--active-margin-m",
+        type=float,
+        help="constrain only the points within this margin (m) of the altitude bound (a working "
+        "set; all are checked); default: all points",
+    )
+    parser.add_argument(
         "--store",
         help="store the runs as a sweep (reports and controls) in this JSON file (the committed "
         f"one: {SWEEP_PATH.relative_to(SWEEP_PATH.parents[3])})",
@@ -1269,11 +1321,30 @@ def main(argv: list[str] | None = None) -> int:
             sweep = json.loads(store.read_text())
             if sweep.get("format") != SWEEP_FORMAT:
                 parser.exit(2, f"error: {store} is not a {SWEEP_FORMAT} file\n")
-            done = {(p["segments"], round(p["tf_h"], 9)) for p in sweep["points"]}
-            runs = [r for r in runs if (r[0], round(r[1] or -1.0, 9)) not in done]
-            feasible = [p for p in sweep["points"] if p["feasible"]]
-            if feasible:
-                previous = result_from_json(feasible[-1]["solution"])
+            # A point is done if the sweep has its grid, tf and bound (the default bound, the
+            # event level, as the sweep's first point has it).
+            default_bound = (
+                sweep["points"][0]["min_altitude_constraint_m"] if sweep["points"] else 0.0
+            )
+            bound = default_bound if args.min_altitude_m is None else args.min_altitude_m
+
+            def key(segments, tf_h, bound_m):
+                return (segments, round(tf_h, 9), round(bound_m, 6))
+
+            done = {
+                key(p["segments"], p["tf_h"], p["min_altitude_constraint_m"])
+                for p in sweep["points"]
+            }
+            runs = [r for r in runs if r[1] is None or key(*r, bound) not in done]
+            # The warm start: the longest-tf converged landing up to the first tf to run (else
+            # the longest-tf feasible point).
+            first = runs[0][1] if runs and runs[0][1] is not None else np.inf
+            below = [p for p in sweep["points"] if p["tf_h"] <= first + 1e-9]
+            good = [p for p in below if p["converged_landing"]] or [
+                p for p in below if p["feasible"]
+            ]
+            if good:
+                previous = result_from_json(max(good, key=lambda p: p["tf_h"])["solution"])
         else:
             from spacegc_envs.expert.surface import model_digest
 
@@ -1308,6 +1379,7 @@ def main(argv: list[str] | None = None) -> int:
                 checks=args.checks,
                 previous=previous,
                 restore=not args.no_restore,
+                active_margin_m=args.active_margin_m,
             )
         except ValueError as exc:
             parser.exit(2, f"error: {exc}\n")

@@ -14,8 +14,12 @@ target, within c_r = 5 m and c_v = 0.05 m/s or not). Where the verdict changes b
 points, the boundary tf is bisected. Results: ``spacegc_envs/expert/families/67p_<family>.json``;
 the plot: ``docs/67p_families.png`` (m_f against tf, the converged parts marked).
 
-The reference (``--write-reference TF_H``): the extremal of a family at that tf, re-solved by
-continuation from the nearest recorded point, checked and written as ``solutions/67p.json``.
+The extremal nominal (``--write-reference TF_H``): the extremal of a family at that tf, re-solved
+by continuation from the nearest recorded point, checked and written as ``solutions/67p.json``.
+The scenario's reference is no extremal: the best converged landing of the state-constrained
+direct sweep (``python -m spacegc_envs.expert.direct --store``, ``families/direct_67p.json``,
+``solutions/67p_reference.json``); ``--constrained-direct`` here is the older, boundary-only
+version of that transcription along a family.
 
 Examples::
 
@@ -429,15 +433,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _reference_markers() -> list:
+    from spacegc_envs.expert.solutions import REFERENCE, load_direct_solution
+
     markers = []
     for stem, label, marker in (
-        ("67p.json", "nominal (reference)", "k*"),
+        ("67p.json", "extremal nominal (best converged extremal)", "k^"),
         ("67p_paper_local.json", "paper's local optimum", "kD"),
     ):
         path = SOLUTIONS_DIR / stem
         if path.exists():
             s = load_solution(path)
             markers.append((s.time_of_flight_s / HOUR_S, s.final_mass_fraction, label, marker))
+    path = SOLUTIONS_DIR / REFERENCE["67p"]
+    if path.exists():
+        s = load_direct_solution(path)
+        label = "reference: best converged landing (constrained direct)"
+        markers.append((s.time_of_flight_s / HOUR_S, s.final_mass_fraction, label, "k*"))
     markers.append((11.557893, 0.998204, "paper's RL (0.998204)", "rx"))
     return markers
 
