@@ -73,6 +73,7 @@ from spacegc_envs.envs.vector_lanes import (
     lane_class,
     propagate_columns,
 )
+from spacegc_envs.targets import FixedTarget
 
 __all__ = [
     "NEAR_STAGE_WIDTH",
@@ -85,6 +86,8 @@ __all__ = [
 ]
 
 _STEP_INFO_KEY_SET = frozenset(STEP_INFO_KEYS)
+# eps^4 of the coast rule (spacegc_envs.control).
+_EPS4 = control.DIRECTION_FADE_NORM**4
 # Columns of each near-surface batch integrator: AVX-512's 8 doubles, one vector register per
 # quantity. Measured on Psyche's surface-network stage (this machine, one Taylor step): 1 column
 # 76 us, 8 columns 120 us, 32 columns 411 us; so 8 lanes cost 1.6 one lane's step.
@@ -196,6 +199,12 @@ class BatchedVectorEnv(VectorEnv):
             (4 if policy.name != "integrated" else policy.action_dim + 4, num_envs)
         )
         self._coast_direction = np.array([[1.0], [0.0], [0.0]])
+        # A target at rest (the landings', the rotating frames'): its state as a column, for
+        # the step infos' errors in a few whole-block operations.
+        target = first._target
+        self._fixed_target = None
+        if isinstance(target, FixedTarget):
+            self._fixed_target = np.concatenate([target.position, target.velocity])[:, None]
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -417,12 +426,30 @@ class BatchedVectorEnv(VectorEnv):
             actions = np.where(active[:, None], actions, 0.0)
         pars = self._controls
         if policy.name == "zoh":
-            throttle, direction = control.actions_to_controls(actions, self._fuel_optimal)
-            off = throttle == 0.0
+            # control.actions_to_controls (the coast rule), the same arithmetic in fewer and
+            # in-place operations: tau phi into pars[0], the direction n into pars[1:4].
+            d = actions[:, -3:].T
+            squares = d * d
+            q = squares[0] + squares[1]
+            q += squares[2]
+            q2 = q * q
+            s = q2 + _EPS4
+            inverse_norm = np.sqrt(s)
+            np.sqrt(inverse_norm, out=inverse_norm)
+            np.divide(1.0, inverse_norm, out=inverse_norm)
+            np.divide(q2, s, out=q2)
+            if self._fuel_optimal:
+                throttle = actions[:, 0] + 1.0
+                throttle *= 0.5
+                np.clip(throttle, 0.0, 1.0, out=throttle)
+                np.multiply(throttle, q2, out=pars[0])
+            else:
+                pars[0] = q2
+            np.multiply(d, inverse_norm, out=pars[1:])
+            off = pars[0] == 0.0
             off |= table.engine_off
-            pars[0] = throttle
             # The thrust error is added as in the scalar path (which also turns -0.0 into 0.0).
-            np.add(direction, table.thrust_error, out=pars[1:])
+            pars[1:] += table.thrust_error
             if off.any():
                 np.copyto(pars[0], 0.0, where=off)
                 np.copyto(pars[1:], self._coast_direction, where=off)
@@ -528,7 +555,10 @@ class BatchedVectorEnv(VectorEnv):
         else:
             step_rewards = -(t1 - t0) * first._time_reward_scale
             mass_kg = np.full(self.num_envs, u.mass_kg)
-        e_r, e_v = first._target.errors_many(states, t1)
+        if self._fixed_target is None:
+            e_r, e_v = first._target.errors_many(states, t1)
+        else:
+            e_r, e_v = self._fixed_target_errors(states)
         if every:
             rewards[:] = step_rewards
             self._observations[:] = states.T
@@ -542,6 +572,17 @@ class BatchedVectorEnv(VectorEnv):
             "mass_kg": mass_kg,
             "final_mass_fraction": mass_kg / first.scenario.mass_kg,
         }
+
+    def _fixed_target_errors(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``FixedTarget.errors`` of all lanes: the same arithmetic, ``sqrt((dx*dx + dy*dy) +
+        dz*dz)`` (bit for bit), in six array operations instead of eighteen."""
+        squares = states[:6] - self._fixed_target
+        squares *= squares
+        position = squares[0] + squares[1]
+        position += squares[2]
+        velocity = squares[3] + squares[4]
+        velocity += squares[5]
+        return np.sqrt(position, out=position), np.sqrt(velocity, out=velocity)
 
     def _after_wrapped_results(self, goes_on, values: dict, rewards) -> list:
         """The step results, as the environment returns them, of the lanes that go on and have
