@@ -22,6 +22,7 @@ from spacegc_envs.astro import (
     lambert_delta_v,
     orbital_energy,
     propagate_kepler,
+    propagate_kepler_many,
     rotating_to_inertial,
 )
 from spacegc_envs.dynamics import NonDimensionalConstants, make_integrator, state_variables
@@ -91,6 +92,17 @@ def two_body_reference(r0, v0, dt, mu):
     return ta.state[:3].copy(), ta.state[3:].copy()
 
 
+def time_to_periapsis(r0, v0, mu):
+    """From the hyperbolic Kepler equation: N = e sinh H - H = sqrt(mu / (-a)^3) (t - t_p),
+    with cosh H = (1 + r / (-a)) / e and sinh H of the sign of r . v."""
+    r0, v0 = np.asarray(r0), np.asarray(v0)
+    r = np.linalg.norm(r0)
+    a = 1.0 / (2.0 / r - v0 @ v0 / mu)  # negative
+    e = np.linalg.norm(((v0 @ v0 - mu / r) * r0 - (r0 @ v0) * v0) / mu)
+    h = math.copysign(math.acosh((1.0 - r / a) / e), r0 @ v0)
+    return -(e * math.sinh(h) - h) / math.sqrt(mu / (-a) ** 3)
+
+
 @pytest.mark.parametrize(
     ("r0", "v0", "dt", "mu", "rtol"),
     [
@@ -101,9 +113,45 @@ def two_body_reference(r0, v0, dt, mu):
         # Nearly radial and nearly parabolic (v^2 = (2 / r)(1 + 1e-8)): through periapsis the
         # hyperbolic Kepler equation is ill-conditioned and universal variables are used.
         ((10.0, 0.0, 0.0), (-math.sqrt(0.2 * (1 + 1e-8) - 0.03**2), 0.03, 0.0), 20.0, 1.0, 1e-12),
+        # Far out (hyperbolic mean anomaly 2.7e10): the first Laguerre step is already tiny.
+        ((20.0, 0.0, 0.0), (-3.0, 0.05, 0.0), 1e9, 1.0, 1e-14),
+        # 1e-9 after periapsis, where sinh H is 1e-8: the iteration must still converge.
+        ((20.0, 0.0, 0.0), (-3.0, 0.05, 0.0), "periapsis + 1e-9", 1.0, 1e-12),
+        # Nearly radial flybys of the Earth out of every coordinate plane (SI): the
+        # eccentricity vector's z component and Laguerre's iteration to its rounding floor.
+        (
+            (-136344089.48573884, 118721602.96527344, -243433292.7421851),
+            (1058.3322740562512, -1127.8508882491337, 1978.4745467923735),
+            -118225.94840283248,
+            3.986004418e14,
+            1e-14,
+        ),
+        (
+            (-136344089.48573884, 118721602.96527344, -243433292.7421851),
+            (1058.3322740562512, -1127.8508882491337, 1978.4745467923735),
+            97704.27259990628,
+            3.986004418e14,
+            1e-14,
+        ),
+        (
+            (-111404622.1260923, 30730741.136657488, 10761323.180885851),
+            (19138.61315618268, -5280.668447919518, -1888.9839282926912),
+            5623.960264792853,
+            3.986004418e14,
+            5e-13,
+        ),
+        (
+            (-156793227.93708125, -857559.7051335647, -99955846.55652474),
+            (15142.986490121519, -99.31670358433198, 9692.353562080687),
+            13502.199352983802,
+            3.986004418e14,
+            2e-13,
+        ),
     ],
 )
 def test_near_radial_hyperbolic_arcs_match_a_taylor_integration(r0, v0, dt, mu, rtol):
+    if dt == "periapsis + 1e-9":
+        dt = time_to_periapsis(r0, v0, mu) + 1e-9
     want_r, want_v = two_body_reference(r0, v0, dt, mu)
     r, v = propagate_kepler(r0, v0, dt, mu)
     assert np.max(np.abs(r - want_r)) <= rtol * np.linalg.norm(want_r)
@@ -196,3 +244,71 @@ def test_lambert_delta_v_with_a_plane_normal_names_its_inputs():
     with pytest.raises(LambertDegenerateError) as excinfo:
         lambert_delta_v(r1, (0, 1.0, 0), r2, (-1.0, 0, 0), 1.0, 1.0, plane_normal=(1.0, 1.0, 0))
     assert str(excinfo.value).startswith("plane_normal lies in the transfer plane")
+
+
+# -- astro.propagate_kepler_many: which propagator takes which orbit --------------------------------
+
+
+def heyoka_lagrange_propagation(r0, v0, dts, mu):
+    """heyoka's Lagrange (F and G) propagator, compiled here (the module doc: ellipses with
+    e < 0.8 go through it)."""
+    variables = hy.make_vars("x0", "y0", "z0", "u0", "v0", "w0", "tm", "k")
+    position, velocity = hy.model.lagrange_prop(
+        pos0=variables[:3], vel0=variables[3:6], mu=variables[7], tm=variables[6]
+    )
+    function = hy.cfunc(position + velocity, variables)
+    inputs = np.empty((8, len(dts)))
+    inputs[:6] = np.array([*r0, *v0])[:, None]
+    inputs[6] = dts
+    inputs[7] = mu
+    out = function(inputs)
+    return out[:3].T, out[3:].T
+
+
+def eccentricity(r0, v0, mu):
+    r0, v0 = np.asarray(r0), np.asarray(v0)
+    e = ((v0 @ v0 - mu / np.linalg.norm(r0)) * r0 - (r0 @ v0) * v0) / mu
+    return float(np.linalg.norm(e))
+
+
+ELLIPSES_BELOW_0_8 = [
+    # |r0| = 1 exactly, a = 2.1 (1 / a below 1).
+    ((1.0, 0.0, 0.0), (0.0, 1.2, 0.3), [0.7, -2.5, 9.0], 1.0),
+    # Apoapsis inside |r0| = 1 (2 |r0| < v^2 although bound).
+    ((0.5, 0.0, 0.0), (0.0, 1.2, 0.0), [0.3, 4.0], 1.0),
+    # In the x-y plane (vz = 0), vy below 1.
+    ((2.2, 0.0, 0.0), (0.1, 0.6, 0.0), [1.0, -3.0, 11.0], 1.0),
+    # A low Earth orbit out of every coordinate plane, in SI units.
+    ((6.1e6, -2.3e6, 1.4e6), (2.1e3, 6.9e3, 3.3e3), [600.0, -4000.0, 20000.0], 3.986004418e14),
+]
+
+
+@pytest.mark.parametrize(("r0", "v0", "dts", "mu"), ELLIPSES_BELOW_0_8)
+def test_ellipses_below_e_0_8_go_through_heyokas_lagrange_propagator(r0, v0, dts, mu):
+    assert eccentricity(r0, v0, mu) < 0.8
+    want_r, want_v = heyoka_lagrange_propagation(r0, v0, dts, mu)
+    got_r, got_v = propagate_kepler_many(r0, v0, dts, mu)
+    np.testing.assert_array_equal(got_r, want_r)
+    np.testing.assert_array_equal(got_v, want_v)
+    # Two times are enough for the compiled path (one time is the scalar path's).
+    got_r, got_v = propagate_kepler_many(r0, v0, dts[:2], mu)
+    np.testing.assert_array_equal(got_r, want_r[:2])
+    np.testing.assert_array_equal(got_v, want_v[:2])
+
+
+@pytest.mark.parametrize(
+    ("r0", "v0", "mu"),
+    [
+        ((1.0, 0.0, 0.0), (0.0, 1.36, 0.0), 1.0),  # e = 0.8496
+        ((1.0, 0.2, 0.1), (0.3, 1.5, -0.2), 1.0),  # hyperbolic
+        ((6.1e6, -2.3e6, 1.4e6), (3.1e3, 9.9e3, 4.3e3), 3.986004418e14),  # e = 0.97
+    ],
+)
+def test_other_orbits_take_the_scalar_path_time_by_time(r0, v0, mu):
+    assert eccentricity(r0, v0, mu) >= 0.8
+    dts = [0.5, -0.25, 2.0] if mu == 1.0 else [600.0, -900.0, 3000.0]
+    got_r, got_v = propagate_kepler_many(r0, v0, dts, mu)
+    for i, dt in enumerate(dts):
+        want_r, want_v = propagate_kepler(r0, v0, dt, mu)
+        np.testing.assert_array_equal(got_r[i], want_r)
+        np.testing.assert_array_equal(got_v[i], want_v)
