@@ -20,6 +20,7 @@ from spacegc_envs.astro import (
     inertial_to_rotating,
     jacobi_integral,
     lambert_delta_v,
+    lambert_delta_v_both_senses,
     orbital_energy,
     propagate_kepler,
     propagate_kepler_many,
@@ -312,3 +313,39 @@ def test_other_orbits_take_the_scalar_path_time_by_time(r0, v0, mu):
         want_r, want_v = propagate_kepler(r0, v0, dt, mu)
         np.testing.assert_array_equal(got_r[i], want_r)
         np.testing.assert_array_equal(got_v[i], want_v)
+
+
+# -- astro.lambert_delta_v_both_senses -------------------------------------------------------------
+
+# Quarter arcs of circular orbits (mu = 1, |r| = 1): (r1, v1, r2, v2) with tof = pi / 2, in
+# planes normal to each axis, so that r1, r2 and r1 x r2 lie along the coordinate axes.
+QUARTER_ARCS = [
+    ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, 1.0), (0.0, -1.0, 0.0)),  # y-z plane, h = +x
+    ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, 1.0), (-1.0, 0.0, 0.0)),  # x-z plane, h = -y
+    ((0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),  # x-y, h = +z
+    ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, -1.0, 0.0), (-1.0, 0.0, 0.0)),  # x-y, h = -z
+    ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0), (-1.0, 0.0, 0.0)),  # x-y, h = +z
+]
+
+
+@pytest.mark.parametrize(("r1", "v1", "r2", "v2"), QUARTER_ARCS)
+def test_both_senses_of_a_circular_quarter_arc(r1, v1, r2, v2):
+    # The sense of r1 x r2 is the circular coast itself (no impulse); the other sense needs some.
+    coast, other = lambert_delta_v_both_senses(r1, v1, r2, v2, math.pi / 2, 1.0)
+    assert coast[0] < 1e-12 and coast[1] < 1e-12
+    assert other[0] > 0.5 and other[1] > 0.5
+    assert lambert_delta_v(r1, v1, r2, v2, math.pi / 2, 1.0) == coast
+
+
+def test_both_senses_name_their_bad_inputs():
+    r1, v1, r2, v2 = QUARTER_ARCS[0]
+    for args, message in [
+        ((r1, (1.0, 2.0), r2, v2), "v1 must be a 3-vector, got (1.0, 2.0)"),
+        ((r1, v1, r2, (1.0,)), "v2 must be a 3-vector, got (1.0,)"),
+        (((0.0, 0.0, 0.0), v1, r2, v2), "r1 must be non-zero"),
+        ((r1, v1, (0.0, 0.0, 0.0), v2), "r2 must be non-zero"),
+    ]:
+        with pytest.raises(ValueError) as excinfo:
+            lambert_delta_v_both_senses(*args, math.pi / 2, 1.0)
+        assert type(excinfo.value) is ValueError
+        assert str(excinfo.value) == message
