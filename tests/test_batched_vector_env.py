@@ -476,12 +476,20 @@ def _lane_run(vector, actions, lane):
     return np.array(states), columns
 
 
+def test_near_stage_width_follows_the_lane_count():
+    from spacegc_envs.envs.batched_vector_env import near_stage_width
+
+    widths = [near_stage_width(n) for n in (1, 8, 12, 16, 32, 64, 256)]
+    assert widths == [1, 1, 2, 2, 4, 8, 8]
+
+
 def test_a_lane_in_the_near_surface_pool_does_not_depend_on_the_other_lanes_bit_for_bit():
     """Lane 0 flies the same noise in both runs, the other lanes different noise: they enter
-    and leave the near-surface stage at other times, so lane 0 takes other pool columns, and its
-    states are the same bit for bit."""
-    vector = BatchedVectorEnv(10, scenario="psyche")
-    shape = (200, 10, 4)
+    and leave the near-surface stage at other times, so lane 0 takes other pool columns (in
+    batches of 2 columns), and its states are the same bit for bit."""
+    vector = BatchedVectorEnv(16, scenario="psyche")
+    assert vector._pool.width == 2
+    shape = (200, 16, 4)
     noise = np.random.default_rng(0).normal(0.0, 0.3, shape)
     other = noise.copy()
     other[:, 1:] = np.random.default_rng(7).normal(0.0, 0.3, shape)[:, 1:]
@@ -493,10 +501,10 @@ def test_a_lane_in_the_near_surface_pool_does_not_depend_on_the_other_lanes_bit_
     assert first_columns != second_columns  # ... in other columns (the test means something)
 
 
-def test_every_lane_in_the_near_stage_at_once_fills_two_pool_batches():
-    """Nine lanes that start inside the bounding sphere (8 columns per pool batch): they step as
-    scalar environments started there."""
-    n = 9
+@pytest.mark.parametrize("n", [9, 32])
+def test_every_lane_in_the_near_stage_at_once(n):
+    """Lanes that all start inside the bounding sphere fill the pool (9 lanes: 9 batches of one
+    column; 32: 8 batches of 4): they step as scalar environments started there."""
     vector = BatchedVectorEnv(n, scenario="67p")
     first = vector.envs[0]
     events = first.terminal_events
@@ -504,12 +512,15 @@ def test_every_lane_in_the_near_stage_at_once_fills_two_pool_batches():
     radius_m = 0.5 * (np.linalg.norm(target) + events.bounding_radius * first.units.length_m)
     start = {"initial_position_m": target / np.linalg.norm(target) * radius_m}
     vector.reset(seed=0, options=start)
-    assert (vector._table.stage == 1).all() and set(vector._table.pool_batch) == {0, 1}
+    table = vector._table
+    assert (table.stage == 1).all()
+    places = set(zip(table.pool_batch.tolist(), table.pool_column.tolist(), strict=True))
+    assert len(places) == n and len(set(table.pool_batch.tolist())) == len(vector._pool.batches)
     scalars = _scalar_twins(vector, "67p", "zoh")
     for env in scalars:
         env.reset(options=start)
     rng = np.random.default_rng(0)
-    for _ in range(15):
+    for _ in range(8 if n > 9 else 15):
         actions = rng.uniform(-1.0, 1.0, (n, 4))
         _, rewards, terminated, truncated, _ = vector.step(actions)
         for i, env in enumerate(scalars):

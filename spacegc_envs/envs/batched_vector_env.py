@@ -8,7 +8,7 @@ batch mode, and whose steps are array operations over the lanes.
 Where each lane integrates: the far stage (all of a rendezvous, the landings' stage outside the
 bounding sphere) in one ``heyoka.taylor_adaptive_batch`` of ``num_envs`` columns, lane i in
 column i; a landing's near-surface stage (the surface network's event, the expensive one) in a
-pool of batch integrators of :data:`NEAR_STAGE_WIDTH` columns, whose columns lanes take as they
+pool of batch integrators of :func:`near_stage_width` columns, whose columns lanes take as they
 enter the stage and give back as they leave it, so that the few lanes near the surface at any
 time share one or two batch steps (:class:`~spacegc_envs.envs.vector_lanes.StagePool`). Each
 sub-environment's stage integrators are :class:`~spacegc_envs.envs.vector_lanes.BatchLane`
@@ -83,15 +83,28 @@ __all__ = [
     "EarthMarsVectorEnv",
     "GTOC11VectorEnv",
     "PsycheVectorEnv",
+    "near_stage_width",
 ]
 
 _STEP_INFO_KEY_SET = frozenset(STEP_INFO_KEYS)
 # eps^4 of the coast rule (spacegc_envs.control).
 _EPS4 = control.DIRECTION_FADE_NORM**4
-# Columns of each near-surface batch integrator: AVX-512's 8 doubles, one vector register per
-# quantity. Measured on Psyche's surface-network stage (this machine, one Taylor step): 1 column
-# 76 us, 8 columns 120 us, 32 columns 411 us; so 8 lanes cost 1.6 one lane's step.
+# Columns of each near-surface batch integrator: at most AVX-512's 8 doubles (one vector register
+# per quantity), and fewer for fewer lanes (near_stage_width). Measured on Psyche's
+# surface-network stage, one lane moving in a batch of 1, 2, 4, 8 columns (one Taylor step, CPU,
+# this machine under load): zero-order hold 93, 104, 118, 149 us; integrated mode (the network
+# too) 166, 223, 273, 393 us. A batch costs nearly as much for one lane as for all its columns,
+# so the width should be about the number of lanes near the surface at once: about 13 % of the
+# lanes with random actions on Psyche.
 NEAR_STAGE_WIDTH = 8
+
+
+def near_stage_width(num_envs: int) -> int:
+    """Columns per near-surface batch integrator for ``num_envs`` lanes: the power of two nearest
+    num_envs / 8, in [1, NEAR_STAGE_WIDTH] (8 lanes: 1, as scalar integrators; 32 lanes: 4)."""
+    return min(NEAR_STAGE_WIDTH, max(1, 2 ** round(math.log2(num_envs / 8))))
+
+
 # Stage hand-overs within one step before giving up (a trajectory grazing the bounding sphere).
 _MAX_HANDOVERS = 1000
 
@@ -153,7 +166,7 @@ class BatchedVectorEnv(VectorEnv):
         self._batch = first._make_stage_integrator(0, batch_size=num_envs)
         self._pool = None
         if len(stages) == 2:
-            width = min(num_envs, NEAR_STAGE_WIDTH)
+            width = near_stage_width(num_envs)
             self._pool = StagePool(
                 [
                     first._make_stage_integrator(1, batch_size=width)
