@@ -74,3 +74,32 @@ def test_lane_wrappers_through_the_sb3_adapter():
     assert all("missed_thrust" in info for info in infos)
     expected = get_preset("earth_mars", "ZOH").probability_per_step
     assert env.get_attr("probability_per_step") == [expected, expected]  # reached through wrappers
+
+
+def test_the_ppo_baselines_lanes_take_the_array_path():
+    """As baselines/ppo_sb3.py builds its env (integrated mode, the IC preset, N + D's recorder):
+    the array path serves every lane, the IC wrapper costs nothing per step, and only the
+    recorder's step_after runs per lane."""
+    from spacegc_envs.wrappers import RedistributionRecorder, get_preset
+
+    for wrappers, after in (
+        ([get_preset("psyche", "IC").wrap], False),
+        (
+            [get_preset("psyche", "IC").wrap, RedistributionRecorder],
+            True,
+        ),
+    ):
+        env = batched_sb3_vec_env(
+            "SpaceGC/Psyche-v0",
+            n_envs=2,
+            seed=0,
+            control_mode="integrated",
+            lane_wrappers=wrappers,
+        )
+        vector = env.vector
+        assert vector._array_path and vector._before_lanes == []
+        assert vector._any_after == after
+        env.reset()
+        env.step_async(np.zeros((2, 4), dtype=np.float32))
+        _, rewards, _, infos = env.step_wait()
+        assert np.isfinite(rewards).all() and all("mass_kg" in info for info in infos)
