@@ -19,6 +19,13 @@ The former reference (a numpy right-hand side with ``np.cross``-style vector ope
 ``np.concatenate``, rtol = 1e-13 and one absolute tolerance for all components) is reported
 alongside as "numpy RHS": it costs more per step than the careful one, so it flatters the suite.
 ``--scipy-steps 0`` skips both references.
+
+``--tolerances 1e-14 1e-12 1e-10`` measures instead what heyoka's tolerance costs and changes in
+zero-order hold (issue 14's item 2): for each tolerance, the Taylor order of each event stage,
+CPU microseconds per step, and over ``--episodes`` whole episodes (ZEM/ZEV guidance plus N(0, 0.3)
+noise, the same noise at every tolerance, so that landings land) against machine epsilon: the
+largest state difference relative to the largest state component, how many outcomes differ, and
+the largest differences of the return, of the final position error (m) and velocity error (m/s).
 """
 
 from __future__ import annotations
@@ -235,14 +242,87 @@ def compare_with_scipy(env_id: str, n_steps: int) -> dict[str, tuple[float, floa
     return {name: (elapsed[name] / n_steps * 1e6, worst[name]) for name in references}
 
 
+def guided_episode(env, seed: int, max_steps: int = 5000):
+    """One episode of ZEM/ZEV plus N(0, 0.3) noise from ``reset(seed=seed)``: (states, return,
+    final info, CPU seconds in ``step``, steps)."""
+    from spacegc_envs.guidance import ZemZevGuidance
+
+    guidance = ZemZevGuidance(env.scenario)
+    rng = np.random.default_rng(seed)
+    observation, _ = env.reset(seed=seed)
+    flight_time, total, states, cpu = 0.0, 0.0, [], 0.0
+    for step in range(1, max_steps + 1):
+        noise = rng.normal(0.0, 0.3, env.action_space.shape)
+        action = np.clip(guidance(observation, flight_time) + noise, -1.0, 1.0)
+        start = time.process_time()
+        observation, reward, terminated, truncated, info = env.step(action)
+        cpu += time.process_time() - start
+        total += reward
+        states.append(np.array(env._state))
+        flight_time = info["time_of_flight_s"]
+        if terminated or truncated:
+            return np.array(states), total, info, cpu, step
+    return np.array(states), total, info, cpu, max_steps
+
+
+def tolerance_study(env_id: str, tolerances: list[float], episodes: int) -> None:
+    eps = float(np.finfo(float).eps)
+    runs = {}
+    for tolerance in [eps, *tolerances]:
+        env = gym.make(env_id, integrator_tolerance=tolerance).unwrapped
+        orders = "/".join(str(integrator.order) for integrator in env._integrators)
+        runs[tolerance] = (orders, [guided_episode(env, seed) for seed in range(episodes)])
+    reference = runs[eps][1]
+    for tolerance, (orders, results) in runs.items():
+        cpu = sum(r[3] for r in results) / sum(r[4] for r in results) * 1e6
+        worst_state = worst_return = worst_position = worst_velocity = 0.0
+        outcomes_differ = 0
+        for (states, total, info, *_), (states_0, total_0, info_0, *_) in zip(
+            results, reference, strict=True
+        ):
+            n = min(len(states), len(states_0))
+            scale = np.abs(states_0[:n]).max(axis=1, keepdims=True)
+            worst_state = max(worst_state, float((np.abs(states[:n] - states_0[:n]) / scale).max()))
+            outcomes_differ += info["outcome"] != info_0["outcome"]
+            worst_return = max(worst_return, abs(total - total_0))
+            worst_position = max(
+                worst_position, abs(info["position_error_m"] - info_0["position_error_m"])
+            )
+            worst_velocity = max(
+                worst_velocity, abs(info["velocity_error_m_s"] - info_0["velocity_error_m_s"])
+            )
+        print(
+            f"| {env_id} | {tolerance:.1e} | {orders} | {cpu:.1f} | {worst_state:.1e} | "
+            f"{outcomes_differ} / {episodes} | {worst_return:.1e} | {worst_position:.1e} | "
+            f"{worst_velocity:.1e} |",
+            flush=True,
+        )
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--scipy-steps", type=int, default=300, help="0: no scipy reference")
     parser.add_argument("--envs", nargs="*", default=None, help="default: all four")
+    parser.add_argument("--tolerances", nargs="*", type=float, default=None)
+    parser.add_argument("--episodes", type=int, default=10, help="--tolerances episodes")
     args = parser.parse_args(argv)
     if args.steps < 1 or args.scipy_steps < 0:
         parser.error("--steps must be positive and --scipy-steps non-negative")
+    if args.tolerances is not None:
+        if args.episodes < 1 or not all(0.0 < t < 1.0 for t in args.tolerances):
+            parser.error("--episodes must be positive and each tolerance in (0, 1)")
+        arguments = " ".join(sys.argv[1:] if argv is None else argv)
+        print(f"command: python benchmarks/step_speed.py {arguments}; load {os.getloadavg()}\n")
+        print(
+            "| environment | tolerance | Taylor order per stage | CPU us/step | max state diff | "
+            "outcomes differing | max return diff | max final position error diff [m] | "
+            "max final velocity error diff [m/s] |"
+        )
+        print("|---|---|---|---|---|---|---|---|---|")
+        for env_id in args.envs or ["SpaceGC/Psyche-v0", "SpaceGC/67P-v0"]:
+            tolerance_study(env_id, args.tolerances, args.episodes)
+        return
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.processor() or '?'}; "
         f"Python {platform.python_version()}; numpy {np.__version__}; gymnasium {gym.__version__}"

@@ -56,3 +56,21 @@ def test_step_cost_rows(capsys):
         # One repeat: the ratio is the reference over the row (both rounded to 0.1).
         assert ratio_cpu == pytest.approx(scipy_cpu / ours_cpu, rel=0.05)
         assert float(cells[7]) < 1e-8  # scipy's final states agree with the environment's
+
+
+def test_tolerance_study_rows(capsys):
+    path = ROOT / "benchmarks" / "step_speed.py"
+    spec = importlib.util.spec_from_file_location("step_speed", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    module.main(["--tolerances", "1e-12", "--episodes", "1", "--envs", "SpaceGC/GTOC11-v0"])
+    rows = [
+        [c.strip() for c in line.strip("|").split("|")]
+        for line in capsys.readouterr().out.splitlines()
+        if line.startswith("| SpaceGC/GTOC11-v0")
+    ]
+    assert [row[1] for row in rows] == ["2.2e-16", "1.0e-12"]
+    # Heyoka's order follows the tolerance; machine epsilon is the reference (no difference).
+    assert rows[0][2] == "20" and rows[1][2] == "15"
+    assert rows[0][4] == "0.0e+00" and rows[0][5] == "0 / 1"
+    assert float(rows[1][3]) > 0 and float(rows[1][4]) < 1e-6
