@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import gymnasium as gym
 import heyoka as hy
 import lamberthub
 import numpy as np
@@ -27,6 +28,7 @@ from spacegc_envs.astro import (
     rotating_to_inertial,
 )
 from spacegc_envs.dynamics import NonDimensionalConstants, make_integrator, state_variables
+from spacegc_envs.wrappers._common import set_actuator_fault
 
 
 def textbook_rhs(omega, c_t, c_m, state, throttle, direction):
@@ -349,3 +351,29 @@ def test_both_senses_name_their_bad_inputs():
             lambert_delta_v_both_senses(*args, math.pi / 2, 1.0)
         assert type(excinfo.value) is ValueError
         assert str(excinfo.value) == message
+
+
+# -- wrappers._common.set_actuator_fault -----------------------------------------------------------
+
+
+class ActuatorRecorder(gym.Env):
+    """A stand-in with the SpaceGC environment's ``set_actuator_error`` keywords and defaults."""
+
+    def __init__(self):
+        self.actuator = []
+
+    def set_actuator_error(self, *, engine_on=True, thrust_error=(0.0, 0.0, 0.0)):
+        self.actuator.append((engine_on, tuple(thrust_error)))
+
+
+def test_float32_thrust_errors_of_two_wrappers_add_up_in_float64():
+    base = ActuatorRecorder()
+    first, second = gym.Wrapper(base), gym.Wrapper(base)
+    a = np.array([0.1, -0.2, 0.3], dtype=np.float32)
+    b = np.array([1e-8, 0.7, -0.05], dtype=np.float32)
+    set_actuator_fault(first, thrust_error=a)
+    set_actuator_fault(second, thrust_error=b)
+    # The sum of the two float32 vectors' values, in float64 (in float32 0.1 + 1e-8 rounds).
+    want = tuple(float(x) + float(y) for x, y in zip(a, b, strict=True))
+    assert base.actuator[-1] == (True, want)
+    assert want[0] != float(a[0] + b[0])
