@@ -377,3 +377,62 @@ def test_float32_thrust_errors_of_two_wrappers_add_up_in_float64():
     want = tuple(float(x) + float(y) for x, y in zip(a, b, strict=True))
     assert base.actuator[-1] == (True, want)
     assert want[0] != float(a[0] + b[0])
+
+
+@pytest.mark.parametrize("scale", [1e-4, 1e4])
+@pytest.mark.parametrize(("r1", "v1", "r2", "v2"), QUARTER_ARCS)
+def test_both_senses_at_any_length_scale(r1, v1, r2, v2, scale):
+    # Kepler's problem is scale-free: lengths x s, mu x s^3, times unchanged, speeds x s.
+    s = scale
+    coast, other = lambert_delta_v_both_senses(
+        np.multiply(r1, s), np.multiply(v1, s), np.multiply(r2, s), np.multiply(v2, s),
+        math.pi / 2, s**3,
+    )  # fmt: skip
+    assert coast[0] < 1e-12 * s and coast[1] < 1e-12 * s
+    assert other[0] > 0.5 * s and other[1] > 0.5 * s
+
+
+def test_both_senses_of_a_short_arc_out_of_the_x_y_plane_at_a_small_scale():
+    # 1e-3 rad of a circular orbit of radius 1e-4 in the y-z plane (mu = 1e-12: angular rate
+    # 1), far from collinear although |r1 x r2| is only 1e-11.
+    s, angle = 1e-4, 1e-3
+    r1, v1 = (0.0, s, 0.0), (0.0, 0.0, s)
+    r2 = (0.0, s * math.cos(angle), s * math.sin(angle))
+    v2 = (0.0, -s * math.sin(angle), s * math.cos(angle))
+    coast, other = lambert_delta_v_both_senses(r1, v1, r2, v2, angle, s**3)
+    assert coast[0] < 1e-10 * s and coast[1] < 1e-10 * s
+    assert other[0] > s and other[1] > s
+
+
+# Collinear r1, r2 (the module doc: without a plane_normal the candidate planes are normal to
+# +-z, or, when r1 is along z, to +-(r1 x v1)). Half arcs of circular orbits (tof = pi |r|^1.5):
+# the coast's plane costs (0, 0), the opposite sense 2 |v| at each end.
+HALF = math.pi
+COLLINEAR_CASES = [
+    # Along x, the plane normal to +z; v1 with a z component the x-y arcs must cancel.
+    ((1.0, 0.0, 0.0), (0.0, 1.0, 0.5), (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0), HALF,
+     ((0.5, 0.0), (math.sqrt(4.25), 2.0))),
+    # Along y, the same.
+    ((0.0, 1.0, 0.0), (-1.0, 0.0, 0.5), (0.0, -1.0, 0.0), (1.0, 0.0, 0.0), HALF,
+     ((0.5, 0.0), (math.sqrt(4.25), 2.0))),
+    # Along z: the plane normal to r1 x v1 = +x, or +y.
+    ((0.0, 0.0, 1.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0), HALF,
+     ((0.0, 0.0), (2.0, 2.0))),
+    ((0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (-1.0, 0.0, 0.0), HALF,
+     ((0.0, 0.0), (2.0, 2.0))),
+    # Within 5e-9 rad of z (|r1| = 100): still "along z", so the plane normal to r1 x v1.
+    ((5e-7, 0.0, 100.0), (0.0, 0.1, 0.0), (-5e-7, 0.0, -100.0), (0.0, -0.1, 0.0), 1000 * HALF,
+     ((0.0, 0.0), (0.2, 0.2))),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("r1", "v1", "r2", "v2", "tof", "want"), COLLINEAR_CASES)
+def test_both_senses_of_collinear_positions(r1, v1, r2, v2, tof, want):
+    got = lambert_delta_v_both_senses(r1, v1, r2, v2, tof, 1.0)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_collinear_along_z_with_a_radial_v1_has_no_plane():
+    with pytest.raises(LambertDegenerateError) as excinfo:
+        lambert_delta_v_both_senses((0, 0, 1.0), (0, 0, 0.3), (0, 0, -2.0), (0, 0, 0), 1.0, 1.0)
+    assert str(excinfo.value) == "r1, r2 collinear along z and v1 radial: pass plane_normal"
