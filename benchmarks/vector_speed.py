@@ -18,7 +18,7 @@ reference measured in the same run, interleaved repeat by repeat:
   actions, autoreset included; microseconds per env-step (lane-step);
 * ``gymnasium.make_vec(id, num_envs=8, control_mode="integrated")``: ``--vector-steps / 2``
   steps of PPO-like actions (the network's mean plus N(0, 0.1)), computed outside the timed
-  calls.
+  calls; with ``--non-compact``, built with ``integrator_compact_mode=False``.
 
 The zero-order-hold reference is step_speed.py's careful scipy step (scalar-math right-hand side
 and events, DOP853 at rtol 1e-10, atol scaled to the state) over a sample of the first row's own
@@ -137,12 +137,14 @@ def integrated_actions(vector, steps: int, seed: int = 0):
 
 
 def record_integrated_steps(
-    env_id: str, num_envs: int, steps: int, warm_up: int, every: int
+    env_id: str, num_envs: int, steps: int, warm_up: int, every: int, compact: bool = True
 ) -> list:
     """Every ``every``-th lane-step of ``make_vec(env_id, num_envs, control_mode="integrated")``
     flown as the timed run: ``(state, t0, t1, held perturbation, final state)`` of lane-steps
     that neither end nor reset an episode."""
-    vector = gym.make_vec(env_id, num_envs=num_envs, control_mode="integrated")
+    vector = gym.make_vec(
+        env_id, num_envs=num_envs, control_mode="integrated", integrator_compact_mode=compact
+    )
     vector.reset(seed=0)
     lanes = [env.unwrapped for env in vector.envs]
     n_a = lanes[0]._action_dim
@@ -252,8 +254,12 @@ def record_vector_zoh_steps(env_id: str, actions: np.ndarray, warm_up: int, ever
     return steps, near_all / max(count, 1), near_recorded / max(len(steps), 1)
 
 
-def vector_integrated_blocks(env_id: str, num_envs: int, steps: int, warm_up: int, repeats: int):
-    vector = gym.make_vec(env_id, num_envs=num_envs, control_mode="integrated")
+def vector_integrated_blocks(
+    env_id: str, num_envs: int, steps: int, warm_up: int, repeats: int, compact: bool = True
+):
+    vector = gym.make_vec(
+        env_id, num_envs=num_envs, control_mode="integrated", integrator_compact_mode=compact
+    )
     clocks = []
     for _ in range(repeats + 1):
         vector.reset(seed=0)
@@ -307,8 +313,9 @@ def step_cost(args) -> None:
             env_id, vector_actions, warm_up, max(1, args.vector_steps * 32 // args.scipy_steps)
         )
         integrated_steps = max(2, args.vector_steps // 2)
+        compact = not args.non_compact
         integrated = record_integrated_steps(
-            env_id, 8, integrated_steps, warm_up // 2, max(1, integrated_steps * 8 // 100)
+            env_id, 8, integrated_steps, warm_up // 2, max(1, integrated_steps * 8 // 100), compact
         )
         clocks: dict[str, list] = {name: [] for name in ROWS}
         for _ in range(args.repeats):
@@ -318,7 +325,7 @@ def step_cost(args) -> None:
             clocks["vector"] += vector_zoh_blocks(env_id, vector_actions, warm_up, 1)
             clocks["scipy vector"].append(time_scipy_zoh(env_id, vector_steps))
             clocks["integrated"] += vector_integrated_blocks(
-                env_id, 8, integrated_steps, warm_up // 2, 1
+                env_id, 8, integrated_steps, warm_up // 2, 1, compact
             )
             clocks["scipy integrated"].append(time_scipy_integrated(env_id, integrated))
         for name, label, count, reference, sample, share in (
@@ -333,7 +340,7 @@ def step_cost(args) -> None:
             ),
             (
                 "integrated",
-                "make_vec(8), integrated",
+                "make_vec(8), integrated" + ("" if compact else ", non-compact"),
                 integrated_steps * 8,
                 "scipy integrated",
                 integrated,
@@ -369,6 +376,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=3, help="--step-cost repeats")
     parser.add_argument("--vector-steps", type=int, default=100, help="--step-cost vector steps")
     parser.add_argument("--scipy-steps", type=int, default=200, help="--step-cost sample size")
+    parser.add_argument(
+        "--non-compact",
+        action="store_true",
+        help="--step-cost: the integrated row with integrator_compact_mode=False (a one-time "
+        "compile of minutes, then heyoka's disk cache)",
+    )
     args = parser.parse_args(argv)
     arguments = sys.argv[1:] if argv is None else argv
     if args.step_cost:
