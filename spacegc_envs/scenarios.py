@@ -412,12 +412,13 @@ COMET_67P = Scenario(
     crash_radius_m=None,
     escape_radius_m=50e3,
     length_unit_m=1e3,
-    # The best extremal found that the environment scores as converged (spacegc_envs.expert:
-    # search-families): the 0.5-revolution family at 11.40 h, whose event fires 4.77 m from the
-    # target at 0.029 m/s (beyond ~11.404 h it fires outside 5 m). The paper's local optimum,
-    # 0.997805 at 15.857123 h (paper 0.997804), is solutions/67p_paper_local.json.
-    reference_time_of_flight_s=11.40 * 3600.0,
-    reference_final_mass_fraction=0.998605,
+    # The best converged landing found (the event fires within c_r / c_v of the target, above
+    # ground all the way): a state-constrained direct solution, solutions/direct/67p.json,
+    # from the tf sweep families/direct_67p.json (python -m spacegc_envs.expert.direct --store).
+    # The best converged extremal, 0.998605 at 11.40 h, is solutions/67p.json (the BGOE nominal);
+    # the paper's local optimum, 0.997805 at 15.857123 h (paper 0.997804), 67p_paper_local.json.
+    reference_time_of_flight_s=13.00 * 3600.0,
+    reference_final_mass_fraction=0.9986895,
 )
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (GTOC11, EARTH_MARS, PSYCHE, COMET_67P)}

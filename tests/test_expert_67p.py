@@ -1,10 +1,15 @@
-"""67P's reference: the best extremal that the environment scores as converged, flown to its event.
+"""67P's reference and its extremals, flown to the environment's event.
 
-The nominal (``solutions/67p.json``, ``Scenario.reference_*``) is a 0.5-revolution extremal at a
-tf where the environment's terminal event (the surface model's level set through the target)
-first fires within c_r / c_v of the target; the paper's local optimum (1.5 revolutions, 15.857123
-h) is kept as ``67p_paper_local.json``. Stored surface checks are recomputed against the shipped
-model, so a refitted model cannot leave them stale.
+The reference (``Scenario.reference_*``, ``solutions/direct/67p.json``) is the best converged
+landing found: a feasible state-constrained direct solution (piecewise-constant controls, no
+costates) from the tf sweep ``families/direct_67p.json``; here its controls are re-flown from x0
+through the equations of motion and checked against the shipped surface model. The extremal
+nominal (``solutions/67p.json``: costates, for the BGOE bundles and the benchmark's reference
+rows) is the best *extremal* that lands: a 0.5-revolution extremal at 11.40 h where the
+environment's terminal event (the surface model's level set through the target) first fires
+within c_r / c_v of the target; the paper's local optimum (1.5 revolutions, 15.857123 h) is kept
+as ``67p_paper_local.json``. Stored surface checks are recomputed against the shipped model, so a
+refitted model cannot leave them stale.
 """
 
 from __future__ import annotations
@@ -35,16 +40,119 @@ def _shipped_altitude(body: str):
         pytest.skip("no shipped surface model")
 
 
-def test_scenario_reference_is_the_stored_nominal():
+# The 60-segment control's loss against the continuous optimum, measured at 11.40 h where the
+# constraint is inactive: 0.998604347 (direct) against 0.998605366 (the extremal), 1.0e-6.
+DISCRETISATION_60 = 1.1e-6
+
+
+def test_scenario_reference_is_the_stored_direct_reference():
+    from spacegc_envs.expert.solutions import load_direct_solution
+
     scenario = get_scenario("67p")
-    nominal = load_solution("67p")
-    assert abs(scenario.reference_time_of_flight_s - nominal.time_of_flight_s) < 1e-3
-    assert abs(scenario.reference_final_mass_fraction - nominal.final_mass_fraction) < 1e-6
+    reference = load_direct_solution("67p")
+    assert abs(scenario.reference_time_of_flight_s - reference.time_of_flight_s) < 1e-3
+    assert abs(scenario.reference_final_mass_fraction - reference.final_mass_fraction) < 1e-6
     paper = load_solution(SOLUTIONS_DIR / "67p_paper_local.json")
     assert abs(paper.time_of_flight_s / 3600 - 15.857123) < 1e-9
     assert abs(paper.final_mass_fraction - 0.997805) < 2e-6  # the paper: 0.997804
-    # The new reference beats the paper's local optimum and the paper's RL (0.998204).
-    assert nominal.final_mass_fraction > 0.9986 > paper.final_mass_fraction
+    # The reference beats the paper's local optimum and the paper's RL (0.998204), and the best
+    # converged extremal (the nominal) by more than the direct method's discretisation.
+    extremal = load_solution("67p")
+    assert reference.final_mass_fraction > extremal.final_mass_fraction + DISCRETISATION_60
+    assert extremal.final_mass_fraction > 0.9986 > paper.final_mass_fraction
+
+
+def _flown_reference():
+    from spacegc_envs.expert.solutions import fly_direct_solution, load_direct_solution
+
+    reference = load_direct_solution("67p")
+    times, z = fly_direct_solution(reference, samples_per_segment=REFLOWN)
+    return reference, times, z
+
+
+REFLOWN = 100  # samples per segment of the re-flight
+
+
+def test_reference_is_a_feasible_constrained_direct_solution_flown_from_x0():
+    """Not an extremal (no costates, so no Pontryagin conditions to check): a feasible solution
+    of the state-constrained direct transcription. Its piecewise-constant controls, flown once
+    from x0 with no node restarts, meet the rendezvous, keep the altitude at or above the event
+    level at the transcription's constraint points and above the model's zero everywhere."""
+    model = _shipped_altitude("67p")
+    reference, _, z = _flown_reference()
+    problem = reference.problem
+    units = problem.scenario.units
+    controls = reference.controls
+    assert np.all((controls[:, 0] >= 0.0) & (controls[:, 0] <= 1.0))
+    np.testing.assert_allclose(np.linalg.norm(controls[:, 1:], axis=1), 1.0, atol=1e-12)
+    np.testing.assert_array_equal(reference.initial_state, problem.x0)
+    target = problem.target_state(reference.time_of_flight)
+    # The transcription's violation (<= 1e-7: 0.1 mm, 8e-8 m/s), carried through the flight.
+    assert reference.max_violation <= 1e-7
+    assert np.linalg.norm(z[-1, :3] - target[:3]) * units.length_m < 1e-3
+    assert np.linalg.norm(z[-1, 3:6] - target[3:6]) * units.velocity_m_s < 1e-5
+    assert z[-1, 6] == pytest.approx(reference.final_mass_fraction, abs=1e-9)
+    # The flight agrees with the transcription's segment boundaries (node restarts aside).
+    assert np.max(np.abs(z[::REFLOWN] - reference.nodes)) * units.length_m < 1e-3
+    altitude = model.altitude(z[:, :3] * units.length_m)
+    level = float(model.altitude(get_scenario("67p").target_position_m))
+    # The bound: the event level, or above it by a margin (the sweep's 5 cm: between the
+    # constraint points the altitude may dip below them, and must not reach the level).
+    bound = reference.transcription["min_altitude_constraint_m"]
+    assert level - 1e-9 <= bound <= level + 0.1
+    checks = reference.transcription["constraint_points_per_segment"]
+    every = REFLOWN // checks
+    assert REFLOWN % checks == 0
+    points = altitude[every:-1:every]
+    assert points.size == controls.shape[0] * checks - 1
+    assert np.min(points) >= bound - 1e-3
+    assert np.min(altitude) > 0.0  # above ground all the way, between the points too
+    assert np.min(altitude) == pytest.approx(reference.reflown_check["min_altitude_m"], abs=1e-2)
+
+
+def test_reference_fires_the_event_within_the_radii():
+    """The environment's event, the first descent to the level set through the target, located
+    on the re-flown samples: within c_r = 5 m and c_v = 0.05 m/s of the target, as stored."""
+    model = _shipped_altitude("67p")
+    reference, _, z = _flown_reference()
+    scenario = get_scenario("67p")
+    units = scenario.units
+    altitude = model.altitude(z[:, :3] * units.length_m)
+    level = float(model.altitude(scenario.target_position_m))
+    first = np.nonzero(altitude[1:-1] <= level)[0]
+    if first.size == 0:
+        end = z[-1]
+    else:
+        k = first[0] + 1
+        share = (altitude[k - 1] - level) / (altitude[k - 1] - altitude[k])
+        end = z[k - 1] + share * (z[k] - z[k - 1])
+    distance = float(np.linalg.norm(end[:3] * units.length_m - scenario.target_position_m))
+    speed = float(np.linalg.norm(end[3:6] * units.velocity_m_s - scenario.target_velocity_m_s))
+    assert distance <= scenario.convergence_position_m
+    assert speed <= scenario.convergence_velocity_m_s
+    check = reference.reflown_check
+    assert check["event_converged"] and reference.landing_check["event_converged"]
+    assert distance == pytest.approx(check["event_distance_to_target_m"], abs=0.05)
+    assert speed == pytest.approx(check["event_speed_m_s"], abs=1e-3)
+    assert check["revolutions"] == pytest.approx(0.5, abs=0.1)
+
+
+def test_reference_is_the_best_converged_landing_of_the_stored_sweep():
+    from spacegc_envs.expert.direct import SWEEP_PATH, best_landing, counts_as_landing
+    from spacegc_envs.expert.solutions import load_direct_solution
+
+    sweep = json.loads(SWEEP_PATH.read_text())
+    points = sweep["points"]
+    for point in points:
+        assert point["converged_landing"] == counts_as_landing(point)
+        assert point["feasible"] == (point["max_violation"] <= sweep["feasibility_tolerance"])
+    best = best_landing(points)
+    reference = load_direct_solution("67p")
+    assert reference.time_of_flight == pytest.approx(best["solution"]["tf"], abs=1e-12)
+    assert reference.final_mass_fraction == pytest.approx(best["final_mass_fraction"], abs=1e-12)
+    np.testing.assert_allclose(reference.controls, best["solution"]["controls"], atol=0)
+    # The sweep reaches past its best tf (m_f no longer improving, or the landings failing).
+    assert max(p["tf_h"] for p in points) > best["tf_h"]
 
 
 def test_nominal_flies_to_the_environments_event_within_the_radii():

@@ -1216,12 +1216,25 @@ def plot_sweep(sweep: dict, path: Path = SWEEP_PLOT, family_path: Path | None = 
         f"67P: state-constrained direct landings ({points[0]['segments']} segments), "
         "continued in tf"
     )
-    ax2.plot(tf_all, [p["reflown"]["event_distance_to_target_m"] for p in points], "o-",
-             color="tab:red", label="event's distance to the target (m), re-flown")  # fmt: skip
+    # Markers only (several points may share a tf), log scales floored at 1 mm and 1e-5 m/s
+    # (an event at the target is at 0).
+    ax2.semilogy(
+        tf_all,
+        [max(p["reflown"]["event_distance_to_target_m"], 1e-3) for p in points],
+        "o",
+        color="tab:red",
+        label="event's distance to the target (m), re-flown (floor 1 mm)",
+    )
     ax2.axhline(5.0, color="tab:red", ls="--", lw=0.8, label="c_r = 5 m")
     ax3 = ax2.twinx()
-    ax3.plot(tf_all, [p["reflown"]["event_speed_m_s"] for p in points], "s-", color="tab:green",
-             mfc="none", label="event's speed (m/s), re-flown")  # fmt: skip
+    ax3.semilogy(
+        tf_all,
+        [max(p["reflown"]["event_speed_m_s"], 1e-5) for p in points],
+        "s",
+        color="tab:green",
+        mfc="none",
+        label="event's speed (m/s), re-flown (floor 1e-5)",
+    )
     ax3.axhline(0.05, color="tab:green", ls="--", lw=0.8, label="c_v = 0.05 m/s")
     ax2.set_ylabel("distance (m)")
     ax3.set_ylabel("speed (m/s)")
@@ -1299,7 +1312,7 @@ def main(argv: list[str] | None = None) -> int:
         "--write-reference",
         metavar="OUT",
         help="write the --store sweep's best converged landing as a direct solution file "
-        "(solutions/67p_reference.json) and exit",
+        "(solutions/direct/67p.json) and exit",
     )
     args = parser.parse_args(argv)
     if args.write_reference:
@@ -1321,21 +1334,26 @@ def main(argv: list[str] | None = None) -> int:
             sweep = json.loads(store.read_text())
             if sweep.get("format") != SWEEP_FORMAT:
                 parser.exit(2, f"error: {store} is not a {SWEEP_FORMAT} file\n")
-            # A point is done if the sweep has its grid, tf and bound (the default bound, the
-            # event level, as the sweep's first point has it).
+            # A point is done if the sweep has its grid, tf, bound and constraint points per
+            # segment (the default bound, the event level, as the sweep's first point has it).
             default_bound = (
                 sweep["points"][0]["min_altitude_constraint_m"] if sweep["points"] else 0.0
             )
             bound = default_bound if args.min_altitude_m is None else args.min_altitude_m
 
-            def key(segments, tf_h, bound_m):
-                return (segments, round(tf_h, 9), round(bound_m, 6))
+            def key(segments, tf_h, bound_m, checks):
+                return (segments, round(tf_h, 9), round(bound_m, 6), checks)
 
             done = {
-                key(p["segments"], p["tf_h"], p["min_altitude_constraint_m"])
+                key(
+                    p["segments"],
+                    p["tf_h"],
+                    p["min_altitude_constraint_m"],
+                    p["constraint_points_per_segment"],
+                )
                 for p in sweep["points"]
             }
-            runs = [r for r in runs if r[1] is None or key(*r, bound) not in done]
+            runs = [r for r in runs if r[1] is None or key(*r, bound, args.checks) not in done]
             # The warm start: the longest-tf converged landing up to the first tf to run (else
             # the longest-tf feasible point).
             first = runs[0][1] if runs and runs[0][1] is not None else np.inf

@@ -18,7 +18,7 @@ The extremal nominal (``--write-reference TF_H``): the extremal of a family at t
 by continuation from the nearest recorded point, checked and written as ``solutions/67p.json``.
 The scenario's reference is no extremal: the best converged landing of the state-constrained
 direct sweep (``python -m spacegc_envs.expert.direct --store``, ``families/direct_67p.json``,
-``solutions/67p_reference.json``); ``--constrained-direct`` here is the older, boundary-only
+``solutions/direct/67p.json``); ``--constrained-direct`` here is the older, boundary-only
 version of that transcription along a family.
 
 Examples::

@@ -241,8 +241,9 @@ DIRECT_FORMAT = "spacegc-envs/direct-solution"
 DIRECT_VERSION = 1
 # The scenario's reference trajectory where it is a direct solution rather than an extremal
 # (``Scenario.reference_*`` follow it); the extremal nominal (:data:`NOMINAL`, with costates, for
-# the BGOE bundles and the reference benchmark rows) stays beside it.
-REFERENCE = {"67p": "67p_reference.json"}
+# the BGOE bundles and the reference benchmark rows) stays beside it. In a subfolder: what globs
+# solutions/*.json (solve --direct-only, the tests of the extremals) expects extremal files.
+REFERENCE = {"67p": "direct/67p.json"}
 
 
 @dataclass
