@@ -26,6 +26,7 @@ from spacegc_envs.astro import (
     propagate_kepler,
     propagate_kepler_many,
     rotating_to_inertial,
+    solve_lambert,
 )
 from spacegc_envs.dynamics import NonDimensionalConstants, make_integrator, state_variables
 from spacegc_envs.wrappers._common import set_actuator_fault
@@ -436,3 +437,43 @@ def test_collinear_along_z_with_a_radial_v1_has_no_plane():
     with pytest.raises(LambertDegenerateError) as excinfo:
         lambert_delta_v_both_senses((0, 0, 1.0), (0, 0, 0.3), (0, 0, -2.0), (0, 0, 0), 1.0, 1.0)
     assert str(excinfo.value) == "r1, r2 collinear along z and v1 radial: pass plane_normal"
+
+
+# -- astro: the number of multi-revolution Lambert families (the n-revolution minimum time) --------
+
+
+def lancaster_minimum_time_of_flight(r1, r2, mu, revolutions):
+    """The smallest time of flight of the ``revolutions``-revolution family, from Lancaster's
+    non-dimensional time of flight as Izzo (2015, eq. 18) writes it, minimised by scipy:
+    T(x) = ((psi + M pi) / sqrt(1 - x^2) - x + lambda y) / (1 - x^2), y = sqrt(1 - lambda^2
+    (1 - x^2)), cos psi = x y + lambda (1 - x^2); time = T / sqrt(2 mu / s^3)."""
+    from scipy.optimize import minimize_scalar
+
+    r1, r2 = np.asarray(r1), np.asarray(r2)
+    c = np.linalg.norm(r2 - r1)
+    s = 0.5 * (np.linalg.norm(r1) + np.linalg.norm(r2) + c)
+    lam = math.sqrt(1.0 - c / s) * (1.0 if np.cross(r1, r2)[2] >= 0 else -1.0)
+
+    def time(x):
+        y = math.sqrt(1.0 - lam**2 * (1.0 - x * x))
+        psi = math.acos(x * y + lam * (1.0 - x * x))
+        return ((psi + revolutions * math.pi) / math.sqrt(1.0 - x * x) - x + lam * y) / (1 - x * x)
+
+    best = minimize_scalar(time, bounds=(-0.999, 0.999), method="bounded", options={"xatol": 1e-12})
+    return best.fun / math.sqrt(2.0 * mu / s**3)
+
+
+@pytest.mark.parametrize("revolutions", [1, 2])
+@pytest.mark.parametrize(
+    ("r1", "r2"),
+    [((1.0, 0.0, 0.0), (0.0, 1.5, 0.0)), ((1.0, 0.0, 0.0), (-0.5, 0.3, 0.0)),
+     ((1.0, 0.2, 0.0), (1.2, 0.9, 0.1))],
+)  # fmt: skip
+def test_multi_revolution_families_exist_from_their_minimum_time_on(r1, r2, revolutions):
+    # Just above the family's minimum time it has two arcs (left and right branch); just below,
+    # none: the solver returns 2 M + 1 arcs, then 2 M - 1.
+    t_min = lancaster_minimum_time_of_flight(r1, r2, 1.0, revolutions)
+    above = solve_lambert(r1, r2, t_min * (1 + 1e-6), 1.0, max_revolutions=revolutions)
+    below = solve_lambert(r1, r2, t_min * (1 - 1e-6), 1.0, max_revolutions=revolutions)
+    assert len(above) == 2 * revolutions + 1
+    assert len(below) == 2 * revolutions - 1
