@@ -477,3 +477,10 @@ def test_multi_revolution_families_exist_from_their_minimum_time_on(r1, r2, revo
     below = solve_lambert(r1, r2, t_min * (1 - 1e-6), 1.0, max_revolutions=revolutions)
     assert len(above) == 2 * revolutions + 1
     assert len(below) == 2 * revolutions - 1
+
+
+def test_propagate_kepler_many_from_the_centre_is_refused():
+    with pytest.raises(ValueError) as excinfo:
+        propagate_kepler_many((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), [1.0, 2.0], 1.0)
+    assert type(excinfo.value) is ValueError
+    assert str(excinfo.value) == "r0 must be non-zero"
