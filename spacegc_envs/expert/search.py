@@ -336,7 +336,10 @@ def write_reference(family: dict, tf_h: float, out: Path, label: str) -> dict:
         "(spacegc_envs.expert.search)",
         notes="the best extremal found that the environment scores as converged: the event "
         "(the model's level set through the target) fires within c_r and c_v of the target, "
-        "above ground all the way; see expert/README.md and docs/67p_families.png",
+        "above ground all the way; the nominal of the BGOE bundles and of the benchmark's "
+        "reference rows (it has costates). The scenario's reference (Scenario.reference_*) is "
+        "the better converged landing direct/67p.json, a state-constrained direct solution; "
+        "see expert/README.md and docs/67p_families.png",
     )
     solution.surface_check = surface_check(solution)
     solution.save(out)
@@ -462,7 +465,8 @@ def run(args: argparse.Namespace) -> int:
             family,
             args.write_reference,
             Path(args.reference_out),
-            "nominal: the best extremal found that lands within the convergence radii",
+            "extremal nominal: the best extremal found that lands within the convergence radii "
+            "(0.5 revolutions)",
         )
         print(json.dumps({k: v for k, v in check.items() if k != "trajectory_altitudes_m"}))
         return 0
