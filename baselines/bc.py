@@ -365,6 +365,37 @@ def train(
     }
 
 
+def combined_dataset(original, arrays: dict, share: float):
+    """The original examples plus the relabelled ones, repeated to make up ``share`` of them."""
+
+    class Combined(torch.utils.data.Dataset):
+        def __init__(self, states, targets) -> None:
+            self.states, self.targets = states, targets
+
+        def __len__(self) -> int:
+            return int(self.states.shape[0])
+
+        def __getitem__(self, index):
+            return self.states[index], self.targets[index]
+
+    if not len(arrays["state"]):
+        return original
+    n = original.states.shape[1]
+    states = torch.from_numpy(arrays["state"].reshape(-1, n).astype(np.float32))
+    targets = torch.cat(
+        [
+            torch.from_numpy(arrays["throttle"].reshape(-1, 1).astype(np.float32)),
+            torch.from_numpy(arrays["direction"].reshape(-1, 3).astype(np.float32)),
+        ],
+        dim=1,
+    )
+    repeats = max(1, round(share / (1.0 - share) * len(original) / len(states)))
+    return Combined(
+        torch.cat([original.states, states.repeat(repeats, 1)]),
+        torch.cat([original.targets, targets.repeat(repeats, 1)]),
+    )
+
+
 # ------------------------------------------------------------------------------- evaluation
 def fly_nominal(scenario: str, network: GCNet, parameters: np.ndarray) -> dict:
     """The nominal episode with the network inside the dynamics (integrated mode), scored as the
@@ -488,7 +519,15 @@ def data_summary(directory: Path) -> dict:
 
 
 # -------------------------------------------------------------------------------------- main
-def run_case(recipe: dict, out: Path, data: Path | None, command: str, log=print) -> dict:
+def run_case(
+    recipe: dict,
+    out: Path,
+    data: Path | None,
+    command: str,
+    log=print,
+    relabelled: Path | None = None,
+    relabelled_share: float = 0.1,
+) -> dict:
     scenario = recipe["scenario"]
     start = time.perf_counter()
     provenance = git_commit()
@@ -508,6 +547,15 @@ def run_case(recipe: dict, out: Path, data: Path | None, command: str, log=print
     data_wall = time.perf_counter() - start
     dataset = torch_dataset(data)
     log(f"{scenario}: {len(dataset)} state-control samples from {data} ({data_wall:.1f} s)")
+    n_relabelled = 0
+    if relabelled is not None:
+        with np.load(relabelled) as extra:
+            arrays = {k: extra[k] for k in ("state", "throttle", "direction")}
+        dataset = combined_dataset(dataset, arrays, relabelled_share)
+        n_relabelled = len(arrays["state"])
+        log(
+            f"with {len(arrays['state'])} relabelled examples ({relabelled}): {len(dataset)} samples"
+        )
     network = network_of(recipe)
     trained = train(dataset, network, recipe, log=log)
     flat = trained.pop("parameters")
@@ -531,6 +579,9 @@ def run_case(recipe: dict, out: Path, data: Path | None, command: str, log=print
         "recipe": recipe,
         "seeds": {"data": recipe["data"]["seed"], "training": recipe["training"]["seed"]},
         "data": data_summary(data),
+        "relabelled": None
+        if relabelled is None
+        else {"file": str(relabelled), "examples": n_relabelled, "share": relabelled_share},
         "training": trained,
         "wall_time_s": {"data": data_wall, "training": trained["training_wall_s"], "total": total},
         "machine": machine(),
@@ -575,6 +626,18 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--recipe", type=Path, default=None, help="a recipe JSON file")
     parser.add_argument("--data", type=Path, default=None, help="an existing BGOE dataset")
+    parser.add_argument(
+        "--relabelled",
+        type=Path,
+        default=None,
+        help="relabelled.npz of baselines/dagger.py: its examples join the BGOE data",
+    )
+    parser.add_argument(
+        "--relabelled-share",
+        type=float,
+        default=0.1,
+        help="the relabelled examples' share of each epoch (repeated to make it up)",
+    )
     parser.add_argument("--count", type=int, default=None, help="trajectories per bundle")
     parser.add_argument("--epochs", type=int, default=None)
     parser.add_argument("--lr", type=float, default=None)
@@ -635,7 +698,14 @@ def main(argv: list[str] | None = None) -> None:
             if not 0 <= args.seed < TRAINING_SEED_LIMIT:
                 parser.error("--seed must lie in [0, 2**30) (the training seeds)")
             recipe["data"]["seed"] = recipe["training"]["seed"] = args.seed
-        run_case(recipe, out, args.data, command)
+        run_case(
+            recipe,
+            out,
+            args.data,
+            command,
+            relabelled=args.relabelled,
+            relabelled_share=args.relabelled_share,
+        )
 
 
 if __name__ == "__main__":

@@ -106,7 +106,7 @@ def solve_from(
     start: tuple[np.ndarray, np.ndarray, float],
     state: np.ndarray,
     epsilon: float,
-    min_step: float = 1.0 / 64,
+    min_step: float = 1.0 / 16,
 ):
     """The free-time extremal from ``state`` by continuation from the known extremal point
     ``start`` = (state, costates, time to go); None where the continuation stalls."""
@@ -234,6 +234,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--lr", type=float, default=2e-4)
     parser.add_argument("--count", type=int, default=None, help="BGOE trajectories per bundle")
     parser.add_argument("--dev-samples", type=int, default=30)
+    parser.add_argument(
+        "--relabelled",
+        type=Path,
+        default=None,
+        help="relabelled.npz of an earlier run: its examples join the aggregate from the start",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("runs/dagger"))
@@ -315,6 +321,11 @@ def main(argv: list[str] | None = None) -> None:
     box = np.concatenate([np.full(3, ic_box(problem)[0]), np.full(3, ic_box(problem)[1])])
     rng = np.random.default_rng(args.seed)
     relabelled = {"state": [], "throttle": [], "direction": []}
+    if args.relabelled is not None:
+        with np.load(args.relabelled) as earlier:
+            for key in relabelled:
+                if len(earlier[key]):
+                    relabelled[key].append(earlier[key])
     path = out / "round_0" / "gcnet.npz"
     path.parent.mkdir(parents=True, exist_ok=True)
     save_gcnet(path, network, parameters, {"trained_with": "BC", "scenario": name})
@@ -331,7 +342,9 @@ def main(argv: list[str] | None = None) -> None:
         fly_wall = time.perf_counter() - tick
         tick = time.perf_counter()
         tally = {"picked": len(picked), "too_far": 0, "failed": 0, "below_surface": 0, "solved": 0}
-        for _kind, _seed, state in picked:
+        for index, (_kind, _seed, state) in enumerate(picked):
+            if index and index % 50 == 0:
+                print(f"  relabelling: {index} / {len(picked)} states, {tally}", flush=True)
             nearest = library.nearest(state)
             far = np.max(np.abs(state[:6] - nearest[0][:6]) / box)
             if not math.isfinite(far) or far > args.max_distance:
@@ -357,7 +370,7 @@ def main(argv: list[str] | None = None) -> None:
         tick = time.perf_counter()
         arrays = {k: np.concatenate(v) if v else np.empty((0,)) for k, v in relabelled.items()}
         np.savez(out / "relabelled.npz", **arrays)
-        dataset = combined_dataset(original, arrays, args.relabelled_share)
+        dataset = bc.combined_dataset(original, arrays, args.relabelled_share)
         trained = bc.train(dataset, network, recipe, initial=parameters, statistics=statistics)
         parameters = trained.pop("parameters")
         train_wall = time.perf_counter() - tick
@@ -408,37 +421,6 @@ def main(argv: list[str] | None = None) -> None:
             f"dev {json.dumps(score)}; wall {json.dumps(entry['wall_s'])}",
             flush=True,
         )
-
-
-def combined_dataset(original, arrays: dict, share: float):
-    """The original examples plus the relabelled ones, repeated to make up ``share`` of them."""
-
-    class Combined(torch.utils.data.Dataset):
-        def __init__(self, states, targets) -> None:
-            self.states, self.targets = states, targets
-
-        def __len__(self) -> int:
-            return int(self.states.shape[0])
-
-        def __getitem__(self, index):
-            return self.states[index], self.targets[index]
-
-    if not len(arrays["state"]):
-        return original
-    n = original.states.shape[1]
-    states = torch.from_numpy(arrays["state"].reshape(-1, n).astype(np.float32))
-    targets = torch.cat(
-        [
-            torch.from_numpy(arrays["throttle"].reshape(-1, 1).astype(np.float32)),
-            torch.from_numpy(arrays["direction"].reshape(-1, 3).astype(np.float32)),
-        ],
-        dim=1,
-    )
-    repeats = max(1, round(share / (1.0 - share) * len(original) / len(states)))
-    return Combined(
-        torch.cat([original.states, states.repeat(repeats, 1)]),
-        torch.cat([original.targets, targets.repeat(repeats, 1)]),
-    )
 
 
 if __name__ == "__main__":

@@ -135,3 +135,25 @@ def test_dagger_smallest_run(dagger, tmp_path, capsys):
     card = json.loads((tmp_path / "round_1" / "card.json").read_text())
     assert card["method"] == "bc+dagger" and card["nominal"]["outcome"]
     assert "round 1:" in capsys.readouterr().out
+
+
+def test_relabelled_examples_make_up_their_share_of_the_epoch(dagger):
+    bc = dagger.bc
+
+    class Original:
+        states, targets = torch.zeros(1000, 7), torch.zeros(1000, 4)
+
+        def __len__(self):
+            return 1000
+
+    arrays = {
+        "state": np.ones((2, 5, 7)),
+        "throttle": np.full((2, 5), 0.5),
+        "direction": np.tile([0.0, 0.0, 1.0], (2, 5, 1)),
+    }
+    combined = bc.combined_dataset(Original(), arrays, 0.1)
+    added = combined.states[1000:]
+    # 10 relabelled rows repeated round(0.1 / 0.9 * 1000 / 10) = 11 times: 110 of 1110.
+    assert len(combined) == 1110 and torch.all(added == 1.0)
+    assert torch.all(combined.targets[1000:] == torch.tensor([0.5, 0.0, 0.0, 1.0]))
+    assert bc.combined_dataset(Original(), {"state": np.empty(0)}, 0.1).states.shape[0] == 1000
