@@ -264,7 +264,12 @@ def test_render_returns_an_rgb_image(env_id):
     rollout(env, random_actions(env, 5))
     image = env.render()
     assert image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8
-    assert image.std() > 0  # something was drawn
+    # Background, bodies and the trajectory: several colours, and the picture follows the state.
+    assert len(np.unique(image.reshape(-1, 3), axis=0)) >= 3
+    for action in random_actions(env, 30, seed=1):
+        if env.step(action)[2]:
+            break
+    assert np.any(env.render() != image)  # the path drawn has grown
 
 
 @pytest.mark.parametrize("vector", [[1.8e5, 0.0, 0.0], np.array([1.8e5, 0.0, 0.0], np.float32)])

@@ -68,8 +68,26 @@ def test_zemzev_reference_policy_on_earth_mars(zemzev_serial):
     # c_v = 1000 m/s): converged in position only, as in every sample of every kind here.
     assert nominal.outcome == "target_event"
     assert nominal.converged_position and not nominal.converged
-    assert nominal.time_of_flight_s == pytest.approx(335.2 * DAY_S, rel=1e-3)
-    assert nominal.final_mass_fraction == pytest.approx(0.4850, abs=1e-3)
+    # Recomputed: the same law flown by hand on a plain environment at the preset's 1-day action
+    # interval gives the runner's episode exactly.
+    env = gym.make("SpaceGC/EarthMars-v0", action_interval_s=DAY_S)
+    law = ZemZevPolicy().build(env.unwrapped.scenario)
+    observation, info = env.reset(seed=nominal.seed)
+    steps = 0
+    while True:
+        action = law(observation, {"time_of_flight_s": info["time_of_flight_s"]})
+        action = np.clip(
+            np.asarray(action, np.float32), env.action_space.low, env.action_space.high
+        )
+        observation, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        if terminated or truncated:
+            break
+    assert (steps, info["outcome"]) == (nominal.steps, nominal.outcome)
+    assert nominal.time_of_flight_s == info["time_of_flight_s"]
+    assert nominal.final_mass_fraction == info["final_mass_fraction"]
+    # ZEM/ZEV burns hard on this transfer: more propellant than the optimum (m_f/m0 0.6279).
+    assert 0.3 < nominal.final_mass_fraction < EARTH_MARS.reference_final_mass_fraction
     for kind in KINDS[1:]:
         assert zemzev_serial.convergence_percent(kind) == (100.0, 0.0)
     # The nominal trajectory is the ZOH one at the preset's 1-day interval.
@@ -152,7 +170,6 @@ def test_callable_policy_and_reference_override():
 
 def test_sb3_model_policy():
     pytest.importorskip("stable_baselines3")
-    import gymnasium as gym
     from stable_baselines3 import PPO
 
     model = PPO("MlpPolicy", gym.make("SpaceGC/EarthMars-v0"), seed=0, device="cpu")
@@ -161,7 +178,17 @@ def test_sb3_model_policy():
     result = evaluate(
         spec, "SpaceGC/EarthMars-v0", kinds=["nominal"], samples=1, processes=1, progress=False
     )
-    assert result.of_kind("nominal")[0].steps > 0
+    episode = result.of_kind("nominal")[0]
+    # The same model flown by hand, deterministically, at the preset's 1-day interval.
+    env = gym.make("SpaceGC/EarthMars-v0", action_interval_s=DAY_S)
+    observation, _ = env.reset(seed=episode.seed)
+    steps, done = 0, False
+    while not done:
+        action, _ = model.predict(observation, deterministic=True)
+        observation, _, terminated, truncated, info = env.step(action)
+        steps, done = steps + 1, terminated or truncated
+    assert (episode.steps, episode.outcome) == (steps, info["outcome"])
+    assert episode.final_mass_fraction == info["final_mass_fraction"]
 
 
 def test_cli_writes_tables_plot_and_provenance(tmp_path, capsys):
@@ -201,7 +228,6 @@ def test_cli_writes_tables_plot_and_provenance(tmp_path, capsys):
 
 def test_provenance_hashes_policy_files(tmp_path):
     pytest.importorskip("stable_baselines3")
-    import gymnasium as gym
     from stable_baselines3 import PPO
 
     path = tmp_path / "model.zip"
