@@ -71,6 +71,26 @@ def test_hamiltonian_is_constant_along_generated_trajectories(psyche_dataset):
     arrays = load_arrays(out)
     # |H| is small here (costates ~ 1/c): compare with the size of its terms, c_m ~ 0.09.
     assert np.all(arrays["hamiltonian_spread"] < 1e-9)
+    # Recomputed, not read back: a few trajectories integrated again from their stored final
+    # costates on a scalar integrator (the generator uses a batch one), backwards from the
+    # nominal end, reach their stored starts and states, and H stays constant along them.
+    solution = load_solution("psyche")
+    problem, n = solution.problem, solution.problem.n
+    ta = problem.integrator()
+    tf = solution.time_of_flight
+    for k in (0, 17, 41):
+        duration = float(arrays["time_of_flight"][k])
+        ta.time = tf
+        ta.state[:] = np.concatenate([solution.final_state, arrays["final_costates"][k]])
+        ta.pars[0] = solution.epsilon
+        grid = np.linspace(tf, tf - duration, 9)
+        z = ta.propagate_grid(grid)[-1]
+        # The generator integrates at tolerance 1e-9 (bgoe.DEFAULT_TOLERANCE): starts agree to
+        # a few 1e-9 over the whole descent (measured 2.6e-9).
+        np.testing.assert_allclose(z[-1, :n], arrays["initial_state"][k], rtol=0, atol=2e-8)
+        h = problem.evaluate(z, solution.epsilon, with_rhs=False)["hamiltonian"]
+        assert np.ptp(h) < 1e-9
+        assert abs(float(np.mean(h)) - float(arrays["hamiltonian"][k])) < 1e-9
 
 
 def test_time_optimal_bgoe_keeps_h_zero_and_the_right_sign():
