@@ -135,6 +135,22 @@ class Solution:
         return path
 
 
+def _read_record(path: str | Path, fmt: str, version: int) -> dict[str, Any]:
+    """The JSON record at ``path``, checked to be of format ``fmt`` and ``version``."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise
+    except (OSError, json.JSONDecodeError) as exc:
+        raise SolutionFileError(f"{path}: not a JSON solution file ({exc})") from exc
+    if data.get("format") != fmt or data.get("version") != version:
+        raise SolutionFileError(
+            f"{path}: format {data.get('format')!r} version {data.get('version')!r}, "
+            f"expected {fmt!r} version {version}"
+        )
+    return data
+
+
 def load_solution(path_or_scenario: str | Path) -> Solution:
     """Load a solution file, or the stored nominal of a scenario name ("psyche", ...)."""
     key = str(path_or_scenario)
@@ -142,17 +158,7 @@ def load_solution(path_or_scenario: str | Path) -> Solution:
         path = SOLUTIONS_DIR / NOMINAL[key.lower().replace("-", "_")]
     else:
         path = Path(path_or_scenario)
-    try:
-        data = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise
-    except (OSError, json.JSONDecodeError) as exc:
-        raise SolutionFileError(f"{path}: not a JSON solution file ({exc})") from exc
-    if data.get("format") != FORMAT or data.get("version") != VERSION:
-        raise SolutionFileError(
-            f"{path}: format {data.get('format')!r} version {data.get('version')!r}, "
-            f"expected {FORMAT!r} version {VERSION}"
-        )
+    data = _read_record(path, FORMAT, VERSION)
     try:
         trajectory = data.get("trajectory")
         return Solution(
@@ -325,17 +331,7 @@ def load_direct_solution(path_or_scenario: str | Path) -> DirectSolution:
     """Load a direct solution file, or the stored direct reference of a scenario ("67p")."""
     key = str(path_or_scenario).lower().replace("-", "_")
     path = SOLUTIONS_DIR / REFERENCE[key] if key in REFERENCE else Path(path_or_scenario)
-    try:
-        data = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise
-    except (OSError, json.JSONDecodeError) as exc:
-        raise SolutionFileError(f"{path}: not a JSON solution file ({exc})") from exc
-    if data.get("format") != DIRECT_FORMAT or data.get("version") != DIRECT_VERSION:
-        raise SolutionFileError(
-            f"{path}: format {data.get('format')!r} version {data.get('version')!r}, "
-            f"expected {DIRECT_FORMAT!r} version {DIRECT_VERSION}"
-        )
+    data = _read_record(path, DIRECT_FORMAT, DIRECT_VERSION)
     try:
         solution = DirectSolution(
             scenario=data["scenario"],
