@@ -1,6 +1,7 @@
 """Test-suite hooks.
 
-Only one, and it acts only under mutation testing (docs/mutation.md). mutmut 3 runs the test
+One hook, which acts only under mutation testing (docs/mutation.md), and one file left out of
+collection (below). mutmut 3 runs the test
 subset once in its main process (the stats and clean runs) and forks each mutant's worker from
 that process, so the workers inherit its per-process caches of compiled objects: the integrator
 templates, the network and Lagrange cfuncs, the event bounding radii. Code that runs only while
@@ -20,6 +21,10 @@ import os
 import sys
 
 import pytest
+
+# A script for the mutation survey (docs/mutation.md), not a test: it imports mutmut, which the
+# test extra does not install, so --doctest-modules must not import it.
+collect_ignore = ["mutation_astro_difference.py"]
 
 
 def _clear_compiled_caches() -> None:
