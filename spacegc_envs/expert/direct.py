@@ -832,17 +832,12 @@ def reflight(transcription, result: DirectResult) -> DirectResult:
     miss of the target, non-dimensional). The transcription's own nodes restart every arc at its
     node variable; a re-flight carries their defects on, amplified by the dynamics."""
     problem = transcription.problem
-    n, ta = transcription.n, transcription.ta
+    n = transcription.n
     h = result.tf / transcription.N
     x = np.asarray(problem.x0, float).copy()
     states = [x]
     for control in result.controls:
-        ta.time = 0.0
-        ta.state[:n] = x
-        ta.state[n:] = transcription._var_init
-        ta.pars[:] = control
-        ta.propagate_until(h)
-        x = ta.state[:n].copy()
+        x = transcription._segment(x, control, h)[0]
         states.append(x)
     nodes = np.array(states)
     miss = float(np.max(np.abs(nodes[-1, :6] - problem.target_state(result.tf))))

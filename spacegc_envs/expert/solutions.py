@@ -88,17 +88,7 @@ class Solution:
         problem = Problem.of(scenario)
         c = problem.constants
         data = {
-            "format": FORMAT,
-            "version": VERSION,
-            "scenario": scenario.name,
-            "label": self.label,
-            "objective": scenario.objective,
-            "frame": scenario.frame,
-            "units": {
-                "length_m": scenario.units.length_m,
-                "time_s": scenario.units.time_s,
-                "mass_kg": scenario.units.mass_kg,
-            },
+            **_record_header(FORMAT, VERSION, scenario, self.label),
             "constants": {
                 "omega": c.omega,
                 "thrust_acceleration": c.thrust_acceleration,
@@ -133,6 +123,23 @@ class Solution:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(self.to_json(), indent=1) + "\n")
         return path
+
+
+def _record_header(fmt: str, version: int, scenario: Scenario, label: str) -> dict[str, Any]:
+    """The fields every solution record starts with (read back by :func:`_read_record`)."""
+    return {
+        "format": fmt,
+        "version": version,
+        "scenario": scenario.name,
+        "label": label,
+        "objective": scenario.objective,
+        "frame": scenario.frame,
+        "units": {
+            "length_m": scenario.units.length_m,
+            "time_s": scenario.units.time_s,
+            "mass_kg": scenario.units.mass_kg,
+        },
+    }
 
 
 def _read_record(path: str | Path, fmt: str, version: int) -> dict[str, Any]:
@@ -295,17 +302,7 @@ class DirectSolution:
     def to_json(self) -> dict[str, Any]:
         scenario = get_scenario(self.scenario)
         return {
-            "format": DIRECT_FORMAT,
-            "version": DIRECT_VERSION,
-            "scenario": scenario.name,
-            "label": self.label,
-            "objective": scenario.objective,
-            "frame": scenario.frame,
-            "units": {
-                "length_m": scenario.units.length_m,
-                "time_s": scenario.units.time_s,
-                "mass_kg": scenario.units.mass_kg,
-            },
+            **_record_header(DIRECT_FORMAT, DIRECT_VERSION, scenario, self.label),
             "time_of_flight": self.time_of_flight,
             "time_of_flight_s": self.time_of_flight_s,
             "initial_state": self.initial_state.tolist(),
