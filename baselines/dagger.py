@@ -189,9 +189,10 @@ def dev_score(path: Path, env_id: str, samples: int) -> dict:
     score = {}
     for kind in result.kinds:
         runs = result.of_kind(kind)
+        converged_position, converged = result.convergence_percent(kind)
         score[kind] = {
-            "r": 100.0 * np.mean([r.converged_position for r in runs]),
-            "x": 100.0 * np.mean([r.converged for r in runs]),
+            "r": converged_position,
+            "x": converged,
             "median_position_error_m": float(np.median([r.position_error_m for r in runs])),
             "median_velocity_error_m_s": float(np.median([r.velocity_error_m_s for r in runs])),
         }
@@ -380,9 +381,7 @@ def main(argv: list[str] | None = None) -> None:
         tick = time.perf_counter()
         score = dev_score(path, env_id, args.dev_samples)
         dev_wall = time.perf_counter() - tick
-        flown_rate = {
-            kind: 100.0 * np.mean([r.converged for r in flown.of_kind(kind)]) for kind in kinds
-        }
+        flown_rate = {kind: flown.convergence_percent(kind)[1] for kind in kinds}
         entry = {
             "round": round_index,
             "flown_training_seeds_x_percent": flown_rate,
@@ -408,12 +407,15 @@ def main(argv: list[str] | None = None) -> None:
             "started_from": card.get("command"),
             "seeds": {"dagger": args.seed, "data": recipe["data"]["seed"]},
             "rounds": history,
-            "training": {**trained, "input_mean": statistics[0].tolist()},
+            "training": {
+                **trained,
+                "input_mean": statistics[0].tolist(),
+                "input_std": statistics[1].tolist(),
+            },
             "machine": bc.machine(),
             "wall_time_s": {"total": time.perf_counter() - start_wall},
             "nominal": bc.fly_nominal(name, network, parameters),
         }
-        card_out["training"]["input_std"] = statistics[1].tolist()
         (path.parent / "card.json").write_text(json.dumps(card_out, indent=1) + "\n")
         (out / "history.json").write_text(json.dumps(history, indent=1) + "\n")
         print(
