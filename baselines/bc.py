@@ -382,13 +382,12 @@ def combined_dataset(original, arrays: dict, share: float):
         return original
     n = original.states.shape[1]
     states = torch.from_numpy(arrays["state"].reshape(-1, n).astype(np.float32))
-    targets = torch.cat(
-        [
-            torch.from_numpy(arrays["throttle"].reshape(-1, 1).astype(np.float32)),
-            torch.from_numpy(arrays["direction"].reshape(-1, 3).astype(np.float32)),
-        ],
-        dim=1,
-    )
+    direction = torch.from_numpy(arrays["direction"].reshape(-1, 3).astype(np.float32))
+    if original.targets.shape[1] == 3:  # time-optimal: the direction only
+        targets = direction
+    else:
+        throttle = torch.from_numpy(arrays["throttle"].reshape(-1, 1).astype(np.float32))
+        targets = torch.cat([throttle, direction], dim=1)
     repeats = max(1, round(share / (1.0 - share) * len(original) / len(states)))
     return Combined(
         torch.cat([original.states, states.repeat(repeats, 1)]),

@@ -34,8 +34,8 @@ the paper names as BC's weakness and leaves to future work). DAgger (Ross, Gordo
 6. **Score** the round on the protocol's dev split (``--dev-samples`` per kind; the test split is
    left for the final record).
 
-Only scenarios whose target is fixed in their frame (Psyche, 67P) can be re-solved with a free
-final time from any state; the others are refused. Writes under ``--out``: ``round_K/gcnet.npz``
+Only scenarios whose target is fixed in their frame (GTOC11 in its rotating frame, Psyche, 67P)
+can be re-solved with a free final time from any state; Earth-Mars (Mars moves) is refused. Writes under ``--out``: ``round_K/gcnet.npz``
 and ``round_K/card.json`` per round, ``history.json`` (every round's counts, wall times and dev
 results) and the relabelled examples (``relabelled.npz``).
 """
@@ -139,7 +139,8 @@ def label_arc(problem, integrator, state, result, samples: int, rng, altitude=No
     grid[1:-1] += rng.uniform(-0.5, 0.5, samples - 2) * cell
     integrator.time = 0.0
     integrator.state[:] = np.concatenate([state, result.costates0])
-    integrator.pars[0] = result.epsilon
+    if len(integrator.pars):  # the smoothing eps (mass cases; the time-optimal law has none)
+        integrator.pars[0] = result.epsilon
     out = integrator.propagate_grid(grid)
     z = out[-1]
     if len(z) != samples or not np.all(np.isfinite(z)):
@@ -217,7 +218,7 @@ def visited_states(result, states_per_episode: int, time_limit: float, units) ->
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", default="psyche", help="psyche or 67p")
+    parser.add_argument("--scenario", default="psyche", help="gtoc11, psyche or 67p")
     parser.add_argument(
         "--init", type=Path, default=None, help="gcnet.npz to start from (default: shipped BC)"
     )
@@ -252,10 +253,10 @@ def main(argv: list[str] | None = None) -> None:
         args.dev_samples = QUICK["dev_samples"]
     scenario = get_scenario(args.scenario)
     name = scenario.name
-    if scenario.target_motion != "fixed" or scenario.objective != "mass":
+    if scenario.target_motion != "fixed":
         parser.error(
-            f"{name}: relabelling re-solves a free-final-time mass-optimal problem, which needs "
-            f"a target fixed in the frame; scenarios that have one: psyche, 67p"
+            f"{name}: relabelling re-solves a free-final-time problem from visited states, which "
+            f"needs a target fixed in the frame; scenarios that have one: gtoc11, psyche, 67p"
         )
     if args.rounds < 1 or args.episodes < 1 or args.states < 1:
         parser.error("--rounds, --episodes and --states must be >= 1")

@@ -55,27 +55,37 @@ def test_unfolding_inverts_the_folded_normalisation(dagger):
     )
 
 
-def test_relabelling_from_a_point_of_an_extremal_gives_its_tail(dagger):
+# Where the continuation starts: the nominal start (Psyche: 11 samples, the tail from the 5th),
+# or for GTOC11's 4.6-year transfer the extremal's previous sample point (101 samples, the tail
+# from the 41st; the straight path in state space between points months apart passes through
+# states no extremal near it reaches, and dagger.py starts from the nearest known point too).
+@pytest.mark.parametrize(
+    ("scenario", "samples", "k", "from_index"), [("psyche", 11, 4, None), ("gtoc11", 101, 40, 39)]
+)
+def test_relabelling_from_a_point_of_an_extremal_gives_its_tail(
+    dagger, scenario, samples, k, from_index
+):
     from spacegc_envs.expert.shooting import Shooter
     from spacegc_envs.expert.solutions import load_solution
 
-    solution = load_solution("psyche")
+    solution = load_solution(scenario)  # mass-optimal (eps > 0) and time-optimal (no eps)
     problem, n = solution.problem, solution.problem.n
     shooter = Shooter(problem, free_time=True)
-    # The free-time extremal from the nominal start, continued from the stored (fixed-time) one.
+    # The free-time extremal from the nominal start, continued from the stored solution.
     start = (solution.initial_state, solution.initial_costates, solution.time_of_flight)
     whole = dagger.solve_from(shooter, start, solution.initial_state, solution.epsilon)
     assert whole is not None and whole.residual < 1e-9
     integrator = problem.integrator()
     arc = dagger.label_arc(
-        problem, integrator, solution.initial_state, whole, 11, np.random.default_rng(0)
+        problem, integrator, solution.initial_state, whole, samples, np.random.default_rng(0)
     )
     times, z, throttle, direction = arc
     assert times[0] == 0.0 and times[-1] == whole.tf and np.all(np.diff(times) > 0)
     assert np.all((throttle >= 0) & (throttle <= 1))
     np.testing.assert_allclose(np.linalg.norm(direction, axis=1), 1.0, rtol=1e-9)
-    # The state at 40 % of the flight, reached by continuation from the nominal start.
-    k = 4
+    # The state at 40 % of the flight, reached by continuation from another point.
+    if from_index is not None:
+        start = (z[from_index, :n], z[from_index, n:], whole.tf - times[from_index])
     tail = dagger.solve_from(shooter, start, z[k, :n], solution.epsilon)
     assert tail is not None
     assert abs(tail.tf - (whole.tf - times[k])) < 1e-7 * whole.tf
