@@ -148,17 +148,25 @@ def bc_loss(
     targets: torch.Tensor,
     fuel_optimal: bool,
     weights: dict | None = None,
+    pre_activation: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Per-sample mean of w_t (throttle - throttle*)^2 + w_c (1 - cos(d, u*)) + w_n (|d| - 1)^2.
 
     ``weights``: ``throttle``, ``cosine`` (default 1) and ``direction_norm`` (default 0: the
-    paper's loss).
+    paper's loss). With ``switching_scale`` (targets (throttle, direction, S), 5 columns, and the
+    throttle output's ``pre_activation`` q given) the throttle term is instead w_t (q + S / s)^2,
+    s = ``switching_std``: the network regresses the switching function in units of its spread,
+    -s q = S (see :func:`train` for the scaling that makes it the throttle law).
     """
     weights = weights or {}
     if fuel_optimal:
-        throttle = 0.5 * (outputs[:, 0] + 1.0)
-        loss = weights.get("throttle", 1.0) * (throttle - targets[:, 0]) ** 2
-        direction, target_direction = outputs[:, 1:], targets[:, 1:]
+        if weights.get("switching_scale"):
+            fitted = pre_activation[:, 0] + targets[:, 4] / weights["switching_std"]
+            loss = weights.get("throttle", 1.0) * fitted**2
+        else:
+            throttle = 0.5 * (outputs[:, 0] + 1.0)
+            loss = weights.get("throttle", 1.0) * (throttle - targets[:, 0]) ** 2
+        direction, target_direction = outputs[:, 1:4], targets[:, 1:4]
     else:
         loss = torch.zeros(outputs.shape[0], dtype=outputs.dtype)
         direction, target_direction = outputs, targets
@@ -172,11 +180,24 @@ def bc_loss(
 
 def loss_weights(recipe: dict) -> dict:
     spec = recipe["loss"]
-    return {
+    weights = {
         "throttle": float(spec.get("throttle_weight", 1.0)),
         "cosine": float(spec.get("cosine_weight", 1.0)),
         "direction_norm": float(spec.get("direction_norm_weight", 0.0)),
     }
+    if uses_switching(recipe):
+        weights["switching_scale"] = float(spec["switching_scale"])
+    return weights
+
+
+def uses_switching(recipe: dict) -> bool:
+    """Whether the recipe trains the throttle on the switching function (loss.throttle_target)."""
+    target = recipe["loss"].get("throttle_target", "throttle")
+    if target not in ("throttle", "switching"):
+        raise ValueError(f"loss.throttle_target must be 'throttle' or 'switching', got {target!r}")
+    if target == "switching" and not float(recipe["loss"].get("switching_scale", 0.0)) > 0.0:
+        raise ValueError("loss.throttle_target 'switching' needs loss.switching_scale > 0")
+    return target == "switching"
 
 
 def epoch_batches(train_indices: torch.Tensor, batch_size: int):
@@ -319,6 +340,15 @@ def train(
         scheduler = None
     fuel = network.n_outputs == 4
     weights = loss_weights(recipe)
+    switching = "switching_scale" in weights
+    if switching:
+        if not fuel or targets.shape[1] != 5:
+            raise ValueError(
+                "loss.throttle_target 'switching' needs a mass case and targets with the "
+                "switching function (torch_dataset(..., with_switching=True))"
+            )
+        weights["switching_std"] = float(targets[train_indices, 4].double().std())
+        body = module[:-1]  # the network up to its output tanh
     noise = input_noise(recipe, dataset.states.shape[1], std)
     noise_fraction = float(spec.get("input_noise", {}).get("fraction", 0.5))
     best, best_epoch, best_state = float("inf"), -1, None
@@ -331,11 +361,19 @@ def train(
             inputs = states[batch]
             if noise is not None:
                 inputs = perturb_inputs(inputs, noise, noise_fraction)
-            loss = bc_loss(module(inputs), targets[batch], fuel, weights)
+            if switching:
+                pre = body(inputs)
+                loss = bc_loss(torch.tanh(pre), targets[batch], fuel, weights, pre)
+            else:
+                loss = bc_loss(module(inputs), targets[batch], fuel, weights)
             loss.backward()
             optimizer.step()
         with torch.no_grad():
-            valid = float(bc_loss(module(valid_x), valid_y, fuel, weights))
+            if switching:
+                pre = body(valid_x)
+                valid = float(bc_loss(torch.tanh(pre), valid_y, fuel, weights, pre))
+            else:
+                valid = float(bc_loss(module(valid_x), valid_y, fuel, weights))
         if schedule == "plateau":
             scheduler.step(valid)
         elif scheduler is not None:
@@ -349,6 +387,13 @@ def train(
                 f"epoch {epoch:5d}  validation loss {valid:.3e}  "
                 f"lr {optimizer.param_groups[0]['lr']:.2e}  ({time.perf_counter() - start:.0f} s)"
             )
+    if switching:
+        # The regression -s q = S becomes the throttle law: the output layer's throttle row is
+        # scaled by s / sigma, so that p = -S_fit / sigma and (tanh(p) + 1) / 2 is bang-bang
+        # smoothed over |S| < sigma, switching on the zero set of the smooth fit S_fit.
+        gain = weights["switching_std"] / weights["switching_scale"]
+        best_state[-2][0] *= gain
+        best_state[-1][0] *= gain
     raw = np.concatenate([p.double().numpy().ravel() for p in best_state])
     return {
         "parameters": fold_input_normalisation(network, raw, mean, std),
@@ -388,6 +433,11 @@ def combined_dataset(original, arrays: dict, share: float):
     else:
         throttle = torch.from_numpy(arrays["throttle"].reshape(-1, 1).astype(np.float32))
         targets = torch.cat([throttle, direction], dim=1)
+        if original.targets.shape[1] == 5:  # with the switching function
+            if "switching" not in arrays:
+                raise ValueError("the relabelled examples have no switching function")
+            switching = torch.from_numpy(arrays["switching"].reshape(-1, 1).astype(np.float32))
+            targets = torch.cat([targets, switching], dim=1)
     repeats = max(1, round(share / (1.0 - share) * len(original) / len(states)))
     return Combined(
         torch.cat([original.states, states.repeat(repeats, 1)]),
@@ -544,12 +594,14 @@ def run_case(
             box_scale=float(recipe["data"].get("box_scale", 1.0)),
         )
     data_wall = time.perf_counter() - start
-    dataset = torch_dataset(data)
+    dataset = torch_dataset(data, with_switching=uses_switching(recipe))
     log(f"{scenario}: {len(dataset)} state-control samples from {data} ({data_wall:.1f} s)")
     n_relabelled = 0
     if relabelled is not None:
         with np.load(relabelled) as extra:
-            arrays = {k: extra[k] for k in ("state", "throttle", "direction")}
+            arrays = {
+                k: extra[k] for k in ("state", "throttle", "direction", "switching") if k in extra
+            }
         dataset = combined_dataset(dataset, arrays, relabelled_share)
         n_relabelled = len(arrays["state"])
         log(

@@ -129,7 +129,7 @@ def solve_from(
 
 
 def label_arc(problem, integrator, state, result, samples: int, rng, altitude=None):
-    """(times, z, throttle, direction) along the extremal of ``result`` from ``state``, sampled
+    """(times, z, throttle, direction, switching) along the extremal of ``result`` from ``state``, sampled
     at jittered times, or None if it fails or passes below the surface."""
     tf = result.tf
     # Even grid with each interior point moved within its cell: switches between grid times are
@@ -150,7 +150,7 @@ def label_arc(problem, integrator, state, result, samples: int, rng, altitude=No
         if np.any(h <= -1.0):
             return None
     ev = problem.evaluate(z, result.epsilon, with_rhs=False)
-    return grid, z, ev["throttle"], ev["direction"]
+    return grid, z, ev["throttle"], ev["direction"], ev["switching"]
 
 
 def fly(path: Path, env_id: str, kinds, episodes: int, round_index: int):
@@ -304,7 +304,10 @@ def main(argv: list[str] | None = None) -> None:
             jitter=bool(recipe["data"].get("jitter", False)),
             box_scale=float(recipe["data"].get("box_scale", 1.0)),
         )
-    original = torch_dataset(data)
+    original = torch_dataset(data, with_switching=bc.uses_switching(recipe))
+    data_summary = bc.data_summary(data)
+    start_samples = int(card.get("training", {}).get("samples_seen", 0))
+    samples_seen = start_samples
     print(f"{name}: {len(original)} original examples from {data}", flush=True)
 
     solution = load_solution(name)
@@ -322,11 +325,11 @@ def main(argv: list[str] | None = None) -> None:
     library.add_arc(t, z, solution.time_of_flight)
     box = np.concatenate([np.full(3, ic_box(problem)[0]), np.full(3, ic_box(problem)[1])])
     rng = np.random.default_rng(args.seed)
-    relabelled = {"state": [], "throttle": [], "direction": []}
+    relabelled = {"state": [], "throttle": [], "direction": [], "switching": []}
     if args.relabelled is not None:
         with np.load(args.relabelled) as earlier:
             for key in relabelled:
-                if len(earlier[key]):
+                if key in earlier and len(earlier[key]):
                     relabelled[key].append(earlier[key])
     path = out / "round_0" / "gcnet.npz"
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -360,11 +363,12 @@ def main(argv: list[str] | None = None) -> None:
             if arc is None:
                 tally["below_surface"] += 1
                 continue
-            times, arc_z, throttle, direction = arc
+            times, arc_z, throttle, direction, switching = arc
             tally["solved"] += 1
             relabelled["state"].append(arc_z[:, :n])
             relabelled["throttle"].append(throttle)
             relabelled["direction"].append(direction)
+            relabelled["switching"].append(switching)
             keep = np.linspace(0, len(times) - 1, min(len(times), LIBRARY_POINTS_PER_ARC))
             keep = keep.astype(int)
             library.add_arc(times[keep], arc_z[keep], result.tf)
@@ -393,10 +397,14 @@ def main(argv: list[str] | None = None) -> None:
             "wall_s": {"fly": fly_wall, "solve": solve_wall, "train": train_wall, "dev": dev_wall},
         }
         history.append(entry)
+        samples_seen += trained["samples_seen"]
         card_out = {
             "format": "spacegc-envs policy card",
             "format_version": 1,
-            "method": "bc+dagger",
+            # Behavioural cloning, on the BGOE examples and the expert's relabelled ones: what
+            # policies.load("bc", name) and network="bc" pick once shipped (bc.py --ship DIR).
+            "method": "bc",
+            "variant": "bc+dagger",
             "scenario": name,
             "env_id": env_id,
             "network_file": path.name,
@@ -405,11 +413,20 @@ def main(argv: list[str] | None = None) -> None:
             "n_parameters": network.n_parameters,
             "command": command,
             "git": bc.git_commit(),
-            "started_from": card.get("command"),
-            "seeds": {"dagger": args.seed, "data": recipe["data"]["seed"]},
+            "started_from": {
+                "command": card.get("command"),
+                "sha256": card.get("sha256"),
+                "samples_seen": start_samples,
+            },
+            "recipe": recipe,
+            "seeds": {"dagger": args.seed, "data": recipe["data"]["seed"], "training": args.seed},
+            "data": {**data_summary, "relabelled_examples": len(arrays["state"])},
             "rounds": history,
             "training": {
                 **trained,
+                "round_samples_seen": trained["samples_seen"],
+                # Everything the network was trained on, from its first BC epoch on.
+                "samples_seen": samples_seen,
                 "input_mean": statistics[0].tolist(),
                 "input_std": statistics[1].tolist(),
             },

@@ -175,3 +175,44 @@ def test_input_noise_moves_a_fraction_of_the_rows_within_the_orbit_determination
     recipe["training"]["input_noise"]["fraction"] = 0.0
     with pytest.raises(ValueError, match="input_noise"):
         bc.input_noise(recipe, 7, std)
+
+
+def test_switching_target_makes_a_throttle_law_switching_on_the_fitted_zero_set(bc):
+    """Trained on S = a . x (a known plane), the saved network's throttle is
+    (tanh(-S_fit / sigma) + 1) / 2: 1/2 on the plane, full thrust where S < -3 sigma, off where
+    S > 3 sigma; the stored switching function agrees with the stored throttle's side."""
+
+    class Planar(torch.utils.data.Dataset):
+        def __init__(self) -> None:
+            rng = np.random.default_rng(0)
+            x = rng.uniform(-1.0, 1.0, size=(4096, 7))
+            s = 0.3 * x[:, 0] - 0.2 * x[:, 1] + 0.05
+            direction = np.tile([0.0, 0.0, 1.0], (len(x), 1))
+            throttle = (s < 0).astype(float)
+            self.states = torch.from_numpy(x).float()
+            self.targets = torch.from_numpy(
+                np.column_stack([throttle, direction, s])
+            ).float()
+
+        def __len__(self) -> int:
+            return len(self.states)
+
+    recipe = json.loads((ROOT / "baselines" / "bc_recipes" / "psyche.json").read_text())
+    sigma = 3e-2
+    recipe["loss"].update({"throttle_target": "switching", "switching_scale": sigma})
+    recipe["network"].update({"hidden_activation": "tanh", "hidden_sizes": [16]})
+    recipe["training"].update({"epochs": 60, "lr": 1e-2, "lr_final": 1e-4, "batch_size": 512})
+    network = bc.network_of(recipe)
+    trained = bc.train(Planar(), network, recipe, log=lambda *_: None)
+    rng = np.random.default_rng(1)
+    x = rng.uniform(-0.9, 0.9, size=(2000, 7))
+    s = 0.3 * x[:, 0] - 0.2 * x[:, 1] + 0.05
+    throttle = 0.5 * (network.numpy_forward(x, trained["parameters"])[:, 0] + 1.0)
+    assert np.all(throttle[s < -5 * sigma] > 0.99) and np.all(throttle[s > 5 * sigma] < 0.01)
+    # On the plane the smoothed law is half way: the fit's zero set is the plane to << sigma.
+    near = np.abs(s) < 0.2 * sigma
+    assert near.sum() > 5 and np.all(np.abs(throttle[near] - 0.5) < 0.25)
+    # A mass-optimal recipe without a positive scale is refused.
+    recipe["loss"]["switching_scale"] = 0.0
+    with pytest.raises(ValueError, match="switching_scale"):
+        bc.loss_weights(recipe)

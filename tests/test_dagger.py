@@ -79,7 +79,7 @@ def test_relabelling_from_a_point_of_an_extremal_gives_its_tail(
     arc = dagger.label_arc(
         problem, integrator, solution.initial_state, whole, samples, np.random.default_rng(0)
     )
-    times, z, throttle, direction = arc
+    times, z, throttle, direction, _switching = arc
     assert times[0] == 0.0 and times[-1] == whole.tf and np.all(np.diff(times) > 0)
     assert np.all((throttle >= 0) & (throttle <= 1))
     np.testing.assert_allclose(np.linalg.norm(direction, axis=1), 1.0, rtol=1e-9)
@@ -143,7 +143,20 @@ def test_dagger_smallest_run(dagger, tmp_path, capsys):
     network, parameters, _ = load_gcnet(tmp_path / "round_1" / "gcnet.npz")
     assert network.n_inputs == 7 and np.isfinite(parameters).all()
     card = json.loads((tmp_path / "round_1" / "card.json").read_text())
-    assert card["method"] == "bc+dagger" and card["nominal"]["outcome"]
+    assert (card["method"], card["variant"]) == ("bc", "bc+dagger") and card["nominal"]["outcome"]
+    # A complete policy card (bc.py --ship copies it into the package), whose samples seen count
+    # the shipped network's own training before the round's.
+    policy_tests = importlib.util.spec_from_file_location(
+        "_policy_tests", ROOT / "tests" / "test_policies.py"
+    )
+    card_keys = importlib.util.module_from_spec(policy_tests)
+    policy_tests.loader.exec_module(card_keys)
+    assert set(card_keys.CARD_KEYS) <= set(card)
+    shipped = json.loads((ROOT / "spacegc_envs" / "policies" / "bc_psyche.json").read_text())
+    start = shipped["training"]["samples_seen"]
+    assert card["started_from"]["samples_seen"] == start > 0
+    assert card["training"]["samples_seen"] == start + card["training"]["round_samples_seen"]
+    assert card["data"]["relabelled_examples"] == history[1]["relabelled_examples"]
     assert "round 1:" in capsys.readouterr().out
 
 

@@ -32,7 +32,9 @@ allow_pickle=False)``):
   row counts), ``box`` (the initial-condition box, non-dimensional), ``epsilon``.
 * ``chunk_00000.npz`` ...: per trajectory i and sample j (time increasing from the start):
   ``state`` (N, S, n) float32 (x, y, z, vx, vy, vz[, m], non-dimensional), ``throttle`` (N, S)
-  float32, ``direction`` (N, S, 3) float32 (unit thrust direction), ``time_to_go`` (N, S) float32
+  float32, ``switching`` (N, S) float32 (the switching function S of the mass cases, whose sign
+  the optimal throttle follows: full thrust where S < 0; absent from datasets written before
+  it was added), ``direction`` (N, S, 3) float32 (unit thrust direction), ``time_to_go`` (N, S) float32
   (non-dimensional), ``bundle`` (N,) int16, and in float64 for exact reproduction:
   ``initial_state`` (N, n), ``final_costates`` (N, n), ``time_of_flight`` (N,),
   ``hamiltonian`` (N,) (its mean along the trajectory) and ``hamiltonian_spread`` (N,) (max - min).
@@ -403,6 +405,7 @@ class Generator:
         return {
             "state": z[:, :, :n].astype(np.float32),
             "throttle": ev["throttle"].astype(np.float32),
+            "switching": ev["switching"].astype(np.float32),
             "direction": ev["direction"].astype(np.float32),
             "time_to_go": time_to_go.astype(np.float32),
             "initial_state": z[:, 0, :n].copy(),
@@ -511,6 +514,7 @@ def generate(
         "arrays": {
             "state": "float32 (N, samples, n)",
             "throttle": "float32 (N, samples)",
+            "switching": "float32 (N, samples)",
             "direction": "float32 (N, samples, 3)",
             "time_to_go": "float32 (N, samples)",
             "bundle": "int16 (N,)",
@@ -548,12 +552,15 @@ def load_arrays(directory: str | Path) -> dict[str, np.ndarray]:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def torch_dataset(directory: str | Path, with_mass: bool | None = None):
+def torch_dataset(
+    directory: str | Path, with_mass: bool | None = None, with_switching: bool = False
+):
     """A ``torch.utils.data.Dataset`` of (observation, target) samples (torch imported here).
 
     Observation: the state (n,) at a sample point; target: (throttle, direction) (4,) for the
-    mass cases, the direction (3,) for the time-optimal case. Every sample point of every
-    trajectory is one item, as behavioural cloning uses them.
+    mass cases, the direction (3,) for the time-optimal case; ``with_switching`` appends the
+    switching function S (mass cases: (throttle, direction, S), 5 columns). Every sample point
+    of every trajectory is one item, as behavioural cloning uses them.
     """
     import torch
 
@@ -566,6 +573,14 @@ def torch_dataset(directory: str | Path, with_mass: bool | None = None):
     if with_mass:
         throttle = torch.from_numpy(arrays["throttle"].reshape(-1, 1))
         targets = torch.cat([throttle, direction], dim=1)
+        if with_switching:
+            if "switching" not in arrays:
+                raise ValueError(
+                    f"{directory}: the dataset has no 'switching' array (written before it was "
+                    "stored); generate it again"
+                )
+            switching = torch.from_numpy(arrays["switching"].reshape(-1, 1))
+            targets = torch.cat([targets, switching], dim=1)
     else:
         targets = direction
     time_to_go = torch.from_numpy(arrays["time_to_go"].reshape(-1))
