@@ -17,7 +17,9 @@ the paper names as BC's weakness and leaves to future work). DAgger (Ross, Gordo
 2. **Pick states**: the true states (not the orbit-determination estimates) at ``--states``
    evenly spaced steps of each episode, its start included, while the time flown is below ``--time-fraction`` of the
    nominal time of flight (an episode that strays far is cut there too: a visited state farther
-   than ``--max-distance`` initial-condition boxes from every known extremal point is dropped).
+   than ``--max-distance`` initial-condition boxes from every known extremal point is dropped); and
+   ``--start-states`` starts drawn as the IC preset draws them (the IC episodes' own starts, one
+   per episode, cover its six- or seven-dimensional box thinly).
 3. **Solve** the free-final-time optimal control problem from each state (indirect shooting with
    H = 0 at the stored solution's smoothing; :class:`~spacegc_envs.expert.shooting.Shooter`).
    Warm start: the nearest point, in the network's standardised inputs, of every extremal known
@@ -68,7 +70,7 @@ from spacegc_envs.expert.solutions import load_solution, propagate_solution
 from spacegc_envs.gcnet import load_gcnet, save_gcnet
 from spacegc_envs.policies import load as load_policy
 from spacegc_envs.scenarios import ENV_IDS, SurfaceEvent, get_scenario
-from spacegc_envs.wrappers.presets import UNCERTAINTY_KINDS
+from spacegc_envs.wrappers.presets import UNCERTAINTY_KINDS, get_preset
 
 QUICK = {"episodes": 2, "states": 2, "rounds": 1, "count": 20, "epochs": 2, "dev_samples": 2}
 # Seeds of round r, kind k, episode i: ROUND_SEED_STRIDE r + KIND_SEED_STRIDE k + i (< 2**30).
@@ -216,6 +218,26 @@ def visited_states(result, states_per_episode: int, time_limit: float, units) ->
     return picked
 
 
+def preset_starts(nominal: np.ndarray, scenario: str, count: int, rng) -> list:
+    """(kind, seed, state) of ``count`` starts drawn as the IC preset draws them: uniform errors
+    per component of position, velocity (and mass for the landings) about the nominal start,
+    non-dimensional. The IC episodes' starts are among the visited states too, but one per
+    episode covers the preset's six- or seven-dimensional box thinly."""
+    preset = get_preset(scenario, "IC")
+    units = get_scenario(scenario).units
+    n = len(nominal)
+    half_width = np.concatenate(
+        [
+            np.full(3, preset.position_error_m / units.length_m),
+            np.full(3, preset.velocity_error_m_s / units.velocity_m_s),
+            np.full(n - 6, preset.mass_error_fraction * nominal[6:]),
+        ]
+    )
+    return [
+        ("IC start", -1, nominal + rng.uniform(-1.0, 1.0, n) * half_width) for _ in range(count)
+    ]
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="psyche", help="gtoc11, psyche or 67p")
@@ -228,6 +250,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--kinds", nargs="+", default=list(UNCERTAINTY_KINDS))
     parser.add_argument("--episodes", type=int, default=25, help="episodes per kind and round")
     parser.add_argument("--states", type=int, default=8, help="states picked per episode")
+    parser.add_argument(
+        "--start-states",
+        type=int,
+        default=0,
+        help="starts drawn from the IC preset's box per round, relabelled beside the visited states",
+    )
     parser.add_argument("--time-fraction", type=float, default=0.9)
     parser.add_argument("--max-distance", type=float, default=50.0)
     parser.add_argument("--samples", type=int, default=100, help="labels per relabelled arc")
@@ -344,6 +372,7 @@ def main(argv: list[str] | None = None) -> None:
         picked = visited_states(
             flown, args.states, args.time_fraction * solution.time_of_flight, scenario.units
         )
+        picked += preset_starts(solution.initial_state, name, args.start_states, rng)
         fly_wall = time.perf_counter() - tick
         tick = time.perf_counter()
         tally = {"picked": len(picked), "too_far": 0, "failed": 0, "below_surface": 0, "solved": 0}

@@ -180,3 +180,30 @@ def test_relabelled_examples_make_up_their_share_of_the_epoch(dagger):
     assert len(combined) == 1110 and torch.all(added == 1.0)
     assert torch.all(combined.targets[1000:] == torch.tensor([0.5, 0.0, 0.0, 1.0]))
     assert bc.combined_dataset(Original(), {"state": np.empty(0)}, 0.1).states.shape[0] == 1000
+
+
+@pytest.mark.parametrize("scenario", ["gtoc11", "psyche"])
+def test_preset_starts_fill_the_initial_condition_box(dagger, scenario):
+    from spacegc_envs.scenarios import get_scenario
+    from spacegc_envs.wrappers.presets import get_preset
+
+    s, preset = get_scenario(scenario), get_preset(scenario, "IC")
+    u = s.units
+    nominal = np.concatenate(
+        [
+            np.asarray(s.initial_position_m) / u.length_m,
+            np.asarray(s.initial_velocity_m_s) / u.velocity_m_s,
+            [1.0] if s.objective == "mass" else [],
+        ]
+    )
+    starts = dagger.preset_starts(nominal, scenario, 400, np.random.default_rng(0))
+    assert len(starts) == 400 and all(kind == "IC start" for kind, _, _ in starts)
+    offsets = np.array([state for *_, state in starts]) - nominal
+    # In SI, per component: within the preset's half-widths, and reaching near their edges.
+    half = [preset.position_error_m] * 3 + [preset.velocity_error_m_s] * 3
+    scale = [u.length_m] * 3 + [u.velocity_m_s] * 3
+    if s.objective == "mass":
+        half.append(preset.mass_error_fraction)
+        scale.append(1.0)
+    reach = np.abs(offsets).max(axis=0) * np.array(scale) / np.array(half)
+    assert np.all(reach <= 1.0) and np.all(reach > 0.98)
