@@ -262,6 +262,14 @@ def test_lambert_errors_name_the_input_and_the_plane_hint(r1, r2, kwargs, error,
         solve_lambert(r1, r2, 1.0, 1.0, **kwargs)
 
 
+def test_a_chord_below_1e_15_of_the_semi_perimeter_counts_as_coincident_at_any_scale():
+    # SI lengths: s = 7e6 m, chord 2e-9 m < 1e-15 s (a relative test, not an absolute one).
+    r1 = (7e6, 0.0, 0.0)
+    r2 = (7e6, 2e-9, 0.0)
+    with pytest.raises(LambertDegenerateError, match=r"^r1 and r2 coincide \(chord 2e-09\)"):
+        solve_lambert(r1, r2, 100.0, 3.986004418e14)
+
+
 @pytest.mark.parametrize("prograde", [True, False])
 def test_collinear_positions_7e_9_rad_from_the_z_axis_have_no_plane(prograde):
     # The hint +-z made orthogonal to r1 has norm sin(7e-9) <= 1e-8: taken as parallel (module
