@@ -36,8 +36,10 @@ the paper names as BC's weakness and leaves to future work). DAgger (Ross, Gordo
 6. **Score** the round on the protocol's dev split (``--dev-samples`` per kind; the test split is
    left for the final record).
 
-Only scenarios whose target is fixed in their frame (GTOC11 in its rotating frame, Psyche, 67P)
-can be re-solved with a free final time from any state; Earth-Mars (Mars moves) is refused. Writes under ``--out``: ``round_K/gcnet.npz``
+Scenarios whose target is fixed in their frame (GTOC11 in its rotating frame, Psyche, 67P) are
+re-solved with a free final time from each state; Earth-Mars (Mars moves, the time of flight T is
+fixed) with the fixed time T - t from a state at elapsed time t, to Mars' state at T.
+Writes under ``--out``: ``round_K/gcnet.npz``
 and ``round_K/card.json`` per round, ``history.json`` (every round's counts, wall times and dev
 results) and the relabelled examples (``relabelled.npz``).
 """
@@ -70,7 +72,7 @@ from spacegc_envs.expert.solutions import load_solution, propagate_solution
 from spacegc_envs.gcnet import load_gcnet, save_gcnet
 from spacegc_envs.policies import load as load_policy
 from spacegc_envs.scenarios import ENV_IDS, SurfaceEvent, get_scenario
-from spacegc_envs.wrappers.presets import UNCERTAINTY_KINDS, get_preset
+from spacegc_envs.wrappers.presets import UNCERTAINTY_KINDS, get_preset, get_presets
 
 QUICK = {"episodes": 2, "states": 2, "rounds": 1, "count": 20, "epochs": 2, "dev_samples": 2}
 # Seeds of round r, kind k, episode i: ROUND_SEED_STRIDE r + KIND_SEED_STRIDE k + i (< 2**30).
@@ -109,19 +111,26 @@ def solve_from(
     state: np.ndarray,
     epsilon: float,
     min_step: float = 1.0 / 16,
+    time_to_go: float | None = None,
 ):
-    """The free-time extremal from ``state`` by continuation from the known extremal point
-    ``start`` = (state, costates, time to go); None where the continuation stalls."""
+    """The extremal from ``state`` by continuation from the known extremal point ``start`` =
+    (state, costates, time to go); None where the continuation stalls. Free final time, or with
+    ``time_to_go`` (a fixed-time shooter) the fixed-time one lasting that long, the duration
+    continued from the start's alongside the state."""
     x_a, lam, tf = start
-    guess = np.append(lam / shooter.scale, tf)
+    fixed = time_to_go is not None
+    guess = lam / shooter.scale if fixed else np.append(lam / shooter.scale, tf)
     s, step, result = 0.0, 1.0, None
     while s < 1.0:
         trial = min(1.0, s + step)
         shooter.x0 = x_a + trial * (state - x_a)
-        r = shooter.solve(guess, epsilon, tol=1e-9, maxfev=60)
+        duration = tf + trial * (time_to_go - tf) if fixed else None
+        r = shooter.solve(guess, epsilon, tf=duration, tol=1e-9, maxfev=60)
         if r.success and r.tf > 0:
             s, result = trial, r
-            guess = np.append(r.costates0 / shooter.scale, r.tf)
+            guess = r.costates0 / shooter.scale
+            if not fixed:
+                guess = np.append(guess, r.tf)
             step *= 2.0
         else:
             step /= 2.0
@@ -202,24 +211,31 @@ def dev_score(path: Path, env_id: str, samples: int) -> dict:
     return score
 
 
-def visited_states(result, states_per_episode: int, time_limit: float, units) -> list:
-    """(kind, seed, state) picked along each episode's true-state trajectory."""
+def visited_states(
+    result, states_per_episode: int, time_limit: float, units, step_s: float | None = None
+) -> list:
+    """(kind, seed, state, elapsed time) picked along each episode's true-state trajectory
+    (non-dimensional). ``step_s``: the episodes' action interval (every step but the last, which
+    ends on the event, lasts that long); default the mean step."""
     picked = []
     for run in result.results:
         trajectory = np.asarray(run.trajectory, dtype=float)
         steps = len(trajectory)
-        dt = run.time_of_flight_s / max(1, steps - 1) / units.time_s
-        usable = min(steps - 1, int(time_limit / dt))
+        if step_s is None:
+            dt = run.time_of_flight_s / max(1, steps - 1) / units.time_s
+        else:
+            dt = step_s / units.time_s
+        usable = min(steps - 2 if step_s is not None else steps - 1, int(time_limit / dt))
         if usable < 1:
             continue
         # The start is included: under IC it is the perturbed start itself.
         for k in np.unique(np.linspace(0, usable, states_per_episode).astype(int)):
-            picked.append((run.kind, run.seed, trajectory[k]))
+            picked.append((run.kind, run.seed, trajectory[k], k * dt))
     return picked
 
 
 def preset_starts(nominal: np.ndarray, scenario: str, count: int, rng) -> list:
-    """(kind, seed, state) of ``count`` starts drawn as the IC preset draws them: uniform errors
+    """(kind, seed, state, 0) of ``count`` starts drawn as the IC preset draws them: uniform errors
     per component of position, velocity (and mass for the landings) about the nominal start,
     non-dimensional. The IC episodes' starts are among the visited states too, but one per
     episode covers the preset's six- or seven-dimensional box thinly."""
@@ -234,7 +250,8 @@ def preset_starts(nominal: np.ndarray, scenario: str, count: int, rng) -> list:
         ]
     )
     return [
-        ("IC start", -1, nominal + rng.uniform(-1.0, 1.0, n) * half_width) for _ in range(count)
+        ("IC start", -1, nominal + rng.uniform(-1.0, 1.0, n) * half_width, 0.0)
+        for _ in range(count)
     ]
 
 
@@ -281,11 +298,11 @@ def main(argv: list[str] | None = None) -> None:
         args.dev_samples = QUICK["dev_samples"]
     scenario = get_scenario(args.scenario)
     name = scenario.name
-    if scenario.target_motion != "fixed":
-        parser.error(
-            f"{name}: relabelling re-solves a free-final-time problem from visited states, which "
-            f"needs a target fixed in the frame; scenarios that have one: gtoc11, psyche, 67p"
-        )
+    # A target fixed in the frame: the free-final-time problem from each visited state. A moving
+    # target (Earth-Mars) with a fixed time of flight T: the fixed-time problem from a state at
+    # elapsed time t, lasting T - t, to the target's state at T (the BGOE data's convention too:
+    # its target does not move, it is Mars at the nominal arrival).
+    fixed_time = scenario.target_motion != "fixed"
     if args.rounds < 1 or args.episodes < 1 or args.states < 1:
         parser.error("--rounds, --episodes and --states must be >= 1")
     if not 0.0 < args.relabelled_share < 1.0:
@@ -341,7 +358,10 @@ def main(argv: list[str] | None = None) -> None:
     solution = load_solution(name)
     problem = solution.problem
     n = problem.n
-    shooter = Shooter(problem, free_time=True)
+    if fixed_time:
+        shooter = Shooter(problem, final_target=problem.target_state(solution.time_of_flight))
+    else:
+        shooter = Shooter(problem, free_time=True)
     integrator = problem.integrator()
     altitude = None
     if isinstance(scenario.event, SurfaceEvent):
@@ -370,13 +390,17 @@ def main(argv: list[str] | None = None) -> None:
         tick = time.perf_counter()
         flown = fly(path, env_id, kinds, args.episodes, round_index)
         picked = visited_states(
-            flown, args.states, args.time_fraction * solution.time_of_flight, scenario.units
+            flown,
+            args.states,
+            args.time_fraction * solution.time_of_flight,
+            scenario.units,
+            get_presets(name).evaluation_action_interval_s,
         )
         picked += preset_starts(solution.initial_state, name, args.start_states, rng)
         fly_wall = time.perf_counter() - tick
         tick = time.perf_counter()
         tally = {"picked": len(picked), "too_far": 0, "failed": 0, "below_surface": 0, "solved": 0}
-        for index, (_kind, _seed, state) in enumerate(picked):
+        for index, (_kind, _seed, state, elapsed) in enumerate(picked):
             if index and index % 50 == 0:
                 print(f"  relabelling: {index} / {len(picked)} states, {tally}", flush=True)
             nearest = library.nearest(state)
@@ -384,7 +408,10 @@ def main(argv: list[str] | None = None) -> None:
             if not math.isfinite(far) or far > args.max_distance:
                 tally["too_far"] += 1
                 continue
-            result = solve_from(shooter, nearest[:3], state, solution.epsilon)
+            time_to_go = solution.time_of_flight - elapsed if fixed_time else None
+            result = solve_from(
+                shooter, nearest[:3], state, solution.epsilon, time_to_go=time_to_go
+            )
             if result is None:
                 tally["failed"] += 1
                 continue

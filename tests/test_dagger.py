@@ -104,10 +104,36 @@ def test_visited_states_include_the_start_and_stop_at_the_time_limit(dagger):
     assert all(p[:2] == ("IC", 5) for p in picked)
 
 
-def test_a_scenario_without_a_fixed_target_is_refused(dagger, capsys):
-    with pytest.raises(SystemExit):
-        dagger.main(["--scenario", "earth_mars", "--quick"])
-    assert "fixed in the frame" in capsys.readouterr().err
+def test_fixed_time_relabelling_from_a_point_of_the_earth_mars_extremal_gives_its_tail(dagger):
+    """Earth-Mars (Mars moves, T fixed): from the nominal extremal's state at elapsed time t,
+    continued from its point one sample earlier, the fixed-time extremal lasting T - t to Mars'
+    state at T has the nominal's costates there (Bellman's principle again)."""
+    from spacegc_envs.expert.shooting import Shooter
+    from spacegc_envs.expert.solutions import load_solution, propagate_solution
+
+    solution = load_solution("earth_mars")
+    problem, n, T = solution.problem, solution.problem.n, solution.time_of_flight
+    shooter = Shooter(problem, final_target=problem.target_state(T))
+    t, z = propagate_solution(solution, 101)
+    k = 40
+    start = (z[k - 1, :n], z[k - 1, n:], T - t[k - 1])
+    tail = dagger.solve_from(shooter, start, z[k, :n], solution.epsilon, time_to_go=T - t[k])
+    assert tail is not None and tail.residual < 1e-9
+    assert tail.tf == pytest.approx(T - t[k], rel=1e-15)
+    np.testing.assert_allclose(
+        tail.costates0, z[k, n:], rtol=1e-5, atol=1e-7 * np.abs(z[k, n:]).max()
+    )
+
+
+def test_visited_states_with_the_action_interval_have_exact_elapsed_times(dagger):
+    units = SimpleNamespace(time_s=10.0)
+    trajectory = np.arange(12.0)[:, None] * np.ones((1, 7))  # 11 full 10 s steps, a short last
+    run = SimpleNamespace(trajectory=trajectory, time_of_flight_s=104.0, kind="ZOH", seed=1)
+    picked = dagger.visited_states(
+        SimpleNamespace(results=[run]), 3, time_limit=20.0, units=units, step_s=10.0
+    )
+    # The short last step is never picked; elapsed times are k steps of 1 (non-dimensional).
+    assert [(p[2][0], p[3]) for p in picked] == [(0.0, 0.0), (5.0, 5.0), (10.0, 10.0)]
 
 
 def test_dagger_smallest_run(dagger, tmp_path, capsys):
