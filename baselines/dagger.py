@@ -287,6 +287,13 @@ def main(argv: list[str] | None = None) -> None:
         default=None,
         help="relabelled.npz of an earlier run: its examples join the aggregate from the start",
     )
+    parser.add_argument(
+        "--first-round",
+        type=int,
+        default=1,
+        help="number of the first round: a run continuing another (--init, --relabelled) numbers "
+        "its rounds on, so that its episodes fly new training seeds",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("runs/dagger"))
@@ -303,8 +310,8 @@ def main(argv: list[str] | None = None) -> None:
     # elapsed time t, lasting T - t, to the target's state at T (the BGOE data's convention too:
     # its target does not move, it is Mars at the nominal arrival).
     fixed_time = scenario.target_motion != "fixed"
-    if args.rounds < 1 or args.episodes < 1 or args.states < 1:
-        parser.error("--rounds, --episodes and --states must be >= 1")
+    if args.rounds < 1 or args.episodes < 1 or args.states < 1 or args.first_round < 1:
+        parser.error("--rounds, --first-round, --episodes and --states must be >= 1")
     if not 0.0 < args.relabelled_share < 1.0:
         parser.error(f"--relabelled-share must lie in (0, 1), got {args.relabelled_share!r}")
     kinds = tuple(k.upper() for k in args.kinds)
@@ -386,7 +393,7 @@ def main(argv: list[str] | None = None) -> None:
     score = dev_score(path, env_id, args.dev_samples)
     history.append({"round": 0, "dev": score, "wall_s": time.perf_counter() - start_wall})
     print(f"round 0 (start) dev: {json.dumps(score)}", flush=True)
-    for round_index in range(1, args.rounds + 1):
+    for round_index in range(args.first_round, args.first_round + args.rounds):
         tick = time.perf_counter()
         flown = fly(path, env_id, kinds, args.episodes, round_index)
         picked = visited_states(
