@@ -5,6 +5,11 @@ retrain.
     python baselines/dagger.py --init runs/bc/gcnet.npz --scenario psyche      # from another network
     python baselines/dagger.py --quick                                         # the pipeline, small
 
+GTOC11's shipped network was made this way (its card's ``training_chain`` has the exact commands):
+``--scenario gtoc11 --rounds 3 --episodes 20 --states 10 --max-distance 100 --relabelled-share 0.5
+--epochs 30 --lr 3e-4``, then twice more from the last round (``--init DIR/round_3/gcnet.npz
+--relabelled DIR/relabelled.npz --start-states 400``, the second with ``--first-round 7``).
+
 Cloning optimal examples teaches the network the optimal action along the examples' tube; flown,
 its small errors take it out of the tube, where it has seen nothing (the distribution shift that
 the paper names as BC's weakness and leaves to future work). DAgger (Ross, Gordon and Bagnell,

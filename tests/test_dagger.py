@@ -223,8 +223,8 @@ def test_preset_starts_fill_the_initial_condition_box(dagger, scenario):
         ]
     )
     starts = dagger.preset_starts(nominal, scenario, 400, np.random.default_rng(0))
-    assert len(starts) == 400 and all(kind == "IC start" for kind, _, _ in starts)
-    offsets = np.array([state for *_, state in starts]) - nominal
+    assert len(starts) == 400 and all(kind == "IC start" and t == 0 for kind, _, _, t in starts)
+    offsets = np.array([state for _, _, state, _ in starts]) - nominal
     # In SI, per component: within the preset's half-widths, and reaching near their edges.
     half = [preset.position_error_m] * 3 + [preset.velocity_error_m_s] * 3
     scale = [u.length_m] * 3 + [u.velocity_m_s] * 3
