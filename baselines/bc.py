@@ -349,6 +349,13 @@ def train(
             )
         weights["switching_std"] = float(targets[train_indices, 4].double().std())
         body = module[:-1]  # the network up to its output tanh
+
+    def batch_loss(inputs: torch.Tensor, batch_targets: torch.Tensor) -> torch.Tensor:
+        if switching:  # the throttle term needs the output layer's pre-activation
+            pre = body(inputs)
+            return bc_loss(torch.tanh(pre), batch_targets, fuel, weights, pre)
+        return bc_loss(module(inputs), batch_targets, fuel, weights)
+
     noise = input_noise(recipe, dataset.states.shape[1], std)
     noise_fraction = float(spec.get("input_noise", {}).get("fraction", 0.5))
     best, best_epoch, best_state = float("inf"), -1, None
@@ -361,19 +368,11 @@ def train(
             inputs = states[batch]
             if noise is not None:
                 inputs = perturb_inputs(inputs, noise, noise_fraction)
-            if switching:
-                pre = body(inputs)
-                loss = bc_loss(torch.tanh(pre), targets[batch], fuel, weights, pre)
-            else:
-                loss = bc_loss(module(inputs), targets[batch], fuel, weights)
+            loss = batch_loss(inputs, targets[batch])
             loss.backward()
             optimizer.step()
         with torch.no_grad():
-            if switching:
-                pre = body(valid_x)
-                valid = float(bc_loss(torch.tanh(pre), valid_y, fuel, weights, pre))
-            else:
-                valid = float(bc_loss(module(valid_x), valid_y, fuel, weights))
+            valid = float(batch_loss(valid_x, valid_y))
         if schedule == "plateau":
             scheduler.step(valid)
         elif scheduler is not None:

@@ -227,10 +227,10 @@ def visited_states(
         trajectory = np.asarray(run.trajectory, dtype=float)
         steps = len(trajectory)
         if step_s is None:
-            dt = run.time_of_flight_s / max(1, steps - 1) / units.time_s
-        else:
-            dt = step_s / units.time_s
-        usable = min(steps - 2 if step_s is not None else steps - 1, int(time_limit / dt))
+            dt, last = run.time_of_flight_s / max(1, steps - 1) / units.time_s, steps - 1
+        else:  # the last state, after the shorter step that ends on the event, is left out
+            dt, last = step_s / units.time_s, steps - 2
+        usable = min(last, int(time_limit / dt))
         if usable < 1:
             continue
         # The start is included: under IC it is the perturbed start itself.
