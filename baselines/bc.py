@@ -522,13 +522,15 @@ def residuals(scenario: str, tof: float, m_f: float) -> dict:
 
 
 # ------------------------------------------------------------------------------------- cards
-def git_commit() -> dict:
+def git_commit(training_code=("baselines/bc.py", "baselines/bc_recipes")) -> dict:
+    """The commit, and whether ``training_code`` (paths under the repository) differed from it."""
+
     def run(*args):
         return subprocess.run(
             ["git", *args], cwd=ROOT, capture_output=True, text=True, check=False
         ).stdout.strip()
 
-    mine = ["baselines/bc.py", "baselines/bc_recipes"]
+    mine = list(training_code)
     return {
         "commit": run("rev-parse", "HEAD") or None,
         # Whether the training code differed from that commit when it ran.
@@ -654,11 +656,17 @@ def run_case(
 
 def ship(run_dir: Path, method: str = "bc", target: Path | None = None) -> Path:
     """Copy a trained run (``gcnet.npz`` + ``card.json``) into spacegc_envs/policies/ as
-    ``<method>_<scenario>.npz`` and ``.json``; checks the card's sha256 first."""
-    card = json.loads((run_dir / "card.json").read_text())
+    ``<method>_<scenario>.npz`` and ``.json``; checks the card's sha256 first. ``run_dir`` may
+    also be a card file itself (a checkpoint's ``update_NNNNN.json``), its network beside it."""
+    run_dir = Path(run_dir)
+    card_path = run_dir if run_dir.suffix == ".json" else run_dir / "card.json"
+    run_dir = card_path.parent
+    card = json.loads(card_path.read_text())
+    if card["method"] != method:
+        raise ValueError(f"{card_path} is a {card['method']!r} card, not {method!r}")
     npz = run_dir / card["network_file"]
     if sha256(npz) != card["sha256"]:
-        raise ValueError(f"{npz}: sha256 does not match {run_dir / 'card.json'}")
+        raise ValueError(f"{npz}: sha256 does not match {card_path}")
     stem = f"{method}_{card['scenario']}"
     target = ROOT / "spacegc_envs" / "policies" if target is None else Path(target)
     (target / f"{stem}.npz").write_bytes(npz.read_bytes())

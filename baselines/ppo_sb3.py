@@ -32,7 +32,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shlex
+import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import gymnasium as gym
@@ -44,6 +47,10 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.vec_env import SubprocVecEnv, VecMonitor, VecNormalize
 from torch import nn
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bc  # the model card's helpers (commit, machine, nominal flight, shipping)
 
 import spacegc_envs  # noqa: F401  (registration)
 from spacegc_envs.gcnet import GCNet, load_gcnet, save_gcnet
@@ -92,6 +99,36 @@ class GCNetActorCriticPolicy(ActorCriticPolicy):
         return np.concatenate([p.detach().cpu().double().numpy().ravel() for p in layers])
 
 
+class Checkpoints(BaseCallback):
+    """Every ``every`` updates, write the actor (``checkpoints/update_NNNNN.npz``) and the curve so
+    far, so that a long run is usable (and its curve readable) before it ends; stop the run once
+    ``max_wall_s`` seconds have passed."""
+
+    def __init__(self, out: Path, card, sync, every: int, max_wall_s: float | None):
+        super().__init__()
+        self.out, self.card, self.sync = out, card, sync
+        self.every, self.max_wall_s = every, max_wall_s
+        self._start = time.perf_counter()
+        self.stopped_by_wall_time = False
+
+    def _on_rollout_end(self) -> None:
+        update = len(self.sync.curve)
+        if self.every > 0 and update % self.every == 0:
+            self.card.write(
+                self.out / "checkpoints" / f"update_{update:05d}.npz",
+                self.model,
+                self.sync.curve,
+                time.perf_counter() - self._start,
+            )
+            (self.out / "curve.json").write_text(json.dumps(self.sync.curve, indent=1) + "\n")
+
+    def _on_step(self) -> bool:
+        # False ends SB3's learn() (the rollout under way is dropped, not trained on).
+        if self.max_wall_s is not None and time.perf_counter() - self._start > self.max_wall_s:
+            self.stopped_by_wall_time = True
+        return not self.stopped_by_wall_time
+
+
 class CriticWarmup(BaseCallback):
     """Hold the actor (and its log std) fixed for the first ``updates`` updates, so that a
     warm-started actor is not moved by advantages from a critic that has learnt nothing yet."""
@@ -125,7 +162,6 @@ class SyncNetworkIntoEnvs(BaseCallback):
 
     def __init__(self, log=None) -> None:
         super().__init__()
-        self.mean_returns: list[float] = []
         self.curve: list[dict] = []
         self.log = log
         self._finished = self._converged = 0
@@ -133,8 +169,6 @@ class SyncNetworkIntoEnvs(BaseCallback):
 
     def _on_rollout_start(self) -> None:
         self.training_env.env_method("set_network_parameters", self.model.policy.actor_parameters())
-        if self.model.ep_info_buffer:
-            self.mean_returns.append(float(np.mean([e["r"] for e in self.model.ep_info_buffer])))
 
     def _on_step(self) -> bool:
         for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
@@ -166,6 +200,61 @@ class SyncNetworkIntoEnvs(BaseCallback):
             )
 
 
+class PolicyCard:
+    """Writes a network with its model card (``spacegc_envs.policies``' format, method "ppo"):
+    the command, commit, recipe, seed, samples seen, wall time, machine and the nominal episode
+    flown with the network inside the dynamics."""
+
+    def __init__(self, args, argv, network: GCNet, started_from: dict | None) -> None:
+        self.args, self.network, self.started_from = args, network, started_from
+        self.command = shlex.join(["python", "baselines/ppo_sb3.py", *argv])
+        self.git = bc.git_commit(("baselines/ppo_sb3.py", "spacegc_envs/integrations"))
+
+    def write(
+        self, npz: Path, model, curve: list[dict], wall_s: float, card_path: Path | None = None
+    ) -> dict:
+        """Save the actor to ``npz`` and its card to ``card_path`` (default: beside, .json)."""
+        args, scenario = self.args, scenario_name_of_env_id(self.args.env)
+        flat = model.policy.actor_parameters()
+        npz.parent.mkdir(parents=True, exist_ok=True)
+        save_gcnet(
+            npz,
+            self.network,
+            flat,
+            {"trained_with": "stable-baselines3 PPO", "env": args.env, "updates": len(curve)},
+        )
+        recipe = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
+        card = {
+            "format": "spacegc-envs policy card",
+            "format_version": 1,
+            "method": "ppo",
+            "scenario": scenario,
+            "env_id": args.env,
+            "network_file": npz.name,
+            "sha256": bc.sha256(npz),
+            "architecture": asdict(self.network),
+            "n_parameters": self.network.n_parameters,
+            "command": self.command,
+            "git": self.git,
+            "recipe": recipe,
+            "seeds": {"training": args.seed},
+            "started_from": self.started_from,
+            "training": {
+                "algorithm": "stable-baselines3 PPO",
+                "updates": len(curve),
+                "samples_seen": int(model.num_timesteps),
+                "training_wall_s": wall_s,
+                "last_update": curve[-1] if curve else None,
+            },
+            "wall_time_s": {"total": wall_s},
+            "machine": bc.machine(),
+            "nominal": bc.fly_nominal(scenario, self.network, flat),
+        }
+        card_path = npz.with_suffix(".json") if card_path is None else card_path
+        card_path.write_text(json.dumps(card, indent=1) + "\n")
+        return card
+
+
 def load_actor(init: str | None, env_id: str, n_inputs: int, n_outputs: int):
     """``(GCNet, flat parameters)`` of ``--init``, or None (train from scratch)."""
     if init is None:
@@ -185,6 +274,12 @@ def load_actor(init: str | None, env_id: str, n_inputs: int, n_outputs: int):
             f"outputs does not fit {env_id} ({n_inputs}, {n_outputs})"
         )
     return network, np.asarray(flat, dtype=np.float64)
+
+
+def _digest(flat: np.ndarray) -> str:
+    import hashlib
+
+    return hashlib.sha256(np.ascontiguousarray(flat, dtype=np.float64).tobytes()).hexdigest()
 
 
 def compose(wrappers):
@@ -243,8 +338,30 @@ def main(argv: list[str] | None = None) -> None:
         default=0,
         help="updates that train the critic only, the actor held (for a warm start)",
     )
+    parser.add_argument("--gamma", type=float, default=0.99, help="discount (SB3's default)")
+    parser.add_argument("--gae-lambda", type=float, default=0.95, help="GAE lambda (SB3's)")
+    parser.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=0,
+        help="write the actor and the curve every N updates (0: only at the end)",
+    )
+    parser.add_argument(
+        "--max-wall-s", type=float, default=None, help="stop after this many seconds of training"
+    )
     parser.add_argument("--quick", action="store_true", help="3 small updates")
+    parser.add_argument(
+        "--ship",
+        type=Path,
+        default=None,
+        metavar="RUN_DIR_OR_CARD",
+        help="copy a trained run (its card.json) or a checkpoint (checkpoints/update_N.json) "
+        "into spacegc_envs/policies/ as ppo_<scenario> and exit",
+    )
     args = parser.parse_args(argv)
+    if args.ship is not None:
+        print(f"shipped {bc.ship(args.ship, method='ppo')}")
+        return
 
     probe = gym.make(args.env)
     scenario = probe.unwrapped.scenario
@@ -296,6 +413,8 @@ def main(argv: list[str] | None = None) -> None:
         learning_rate=args.lr,
         clip_range=0.2,
         n_epochs=10,
+        gamma=args.gamma,
+        gae_lambda=args.gae_lambda,
         n_steps=n_steps,
         batch_size=min(256, n_steps * args.n_envs),
         seed=args.seed,
@@ -314,37 +433,22 @@ def main(argv: list[str] | None = None) -> None:
     callbacks = [sync] if n_plus_d_callback is None else [sync, n_plus_d_callback]
     if args.critic_warmup > 0:
         callbacks.append(CriticWarmup(args.critic_warmup))
+    args.out.mkdir(parents=True, exist_ok=True)
+    started_from = None
+    if actor is not None:
+        started_from = {"init": args.init, "parameters_sha256": _digest(actor[1])}
+    card = PolicyCard(args, sys.argv[1:] if argv is None else argv, network, started_from)
+    checkpoints = Checkpoints(args.out, card, sync, args.checkpoint_every, args.max_wall_s)
+    callbacks.append(checkpoints)
     model.learn(total_timesteps=updates * n_steps * args.n_envs, callback=CallbackList(callbacks))
     elapsed = time.perf_counter() - start
+    updates = len(sync.curve)
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    save_gcnet(
-        args.out / "gcnet.npz",
-        network,
-        model.policy.actor_parameters(),
-        {
-            "trained_with": "stable-baselines3 PPO",
-            "env": args.env,
-            "updates": updates,
-            "reward": args.reward,
-        },
-    )
+    final = card.write(args.out / "gcnet.npz", model, sync.curve, elapsed, args.out / "card.json")
     model.save(args.out / "ppo_model.zip")
     (args.out / "curve.json").write_text(json.dumps(sync.curve, indent=1) + "\n")
-
-    # One deterministic episode of the trained network, integrated in the dynamics.
-    check = gym.make(
-        args.env,
-        control_mode="integrated",
-        network=network,
-        network_parameters=model.policy.actor_parameters(),
-    )
-    check.reset(seed=args.seed)
-    while True:
-        *_, terminated, truncated, info = check.step(check.unwrapped.network_action())
-        if terminated or truncated:
-            break
-    curve = sync.mean_returns
+    info = final["nominal"]  # the deterministic nominal episode, network inside the dynamics
+    curve = [p["mean_return_last_100"] for p in sync.curve if p["mean_return_last_100"] is not None]
     print(
         f"{args.env}: {updates} updates x {n_steps * args.n_envs} steps in {elapsed:.1f} s; "
         "mean return of the last 100 episodes: "
@@ -353,7 +457,7 @@ def main(argv: list[str] | None = None) -> None:
             if curve
             else "no episode ended; "
         )
-        + f"deterministic episode: {info['outcome']}, e_r = {info['position_error_m']:.4g} m, "
+        + f"nominal episode: {info['outcome']}, e_r = {info['position_error_m']:.4g} m, "
         f"e_v = {info['velocity_error_m_s']:.4g} m/s, m_f/m0 = {info['final_mass_fraction']:.4f}; "
         f"saved {args.out / 'gcnet.npz'}"
     )

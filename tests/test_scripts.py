@@ -9,7 +9,9 @@ well under a minute.
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
+import json
 import math
 import re
 import runpy
@@ -217,16 +219,36 @@ def test_bc_smallest_run(tmp_path, capsys):
 
 def test_ppo_sb3_quick_reports_a_return_or_no_episode(tmp_path, capsys):
     ppo = load_script(ROOT / "baselines" / "ppo_sb3.py")
-    ppo.main(["--quick", "--n-envs", "2", "--out", str(tmp_path)])
+    ppo.main(["--quick", "--n-envs", "2", "--checkpoint-every", "2", "--out", str(tmp_path)])
     out = capsys.readouterr().out
     assert re.search(
         r"mean return of the last 100 episodes: (no episode ended|\S+ after the first rollout, "
-        r"\S+ at the end); deterministic episode: \w+",
+        r"\S+ at the end); nominal episode: \w+",
         out,
     ), out
     assert "nan" not in out
     check_saved_network(tmp_path / "gcnet.npz", 7, 4)
     assert (tmp_path / "ppo_model.zip").exists()
+    # The run's card and the checkpoint's (update 2 of 3) describe their own files.
+    for card_path in (tmp_path / "card.json", tmp_path / "checkpoints" / "update_00002.json"):
+        card = json.loads(card_path.read_text())
+        npz = card_path.parent / card["network_file"]
+        assert card["method"] == "ppo" and card["scenario"] == "psyche"
+        assert card["sha256"] == hashlib.sha256(npz.read_bytes()).hexdigest()
+        assert card["nominal"]["control_mode"] == "integrated"
+    assert json.loads((tmp_path / "card.json").read_text())["training"]["updates"] == 3
+    checkpoint = json.loads((tmp_path / "checkpoints" / "update_00002.json").read_text())
+    assert checkpoint["training"]["updates"] == 2
+    assert len(json.loads((tmp_path / "curve.json").read_text())) == 3
+    # A checkpoint ships as ppo_<scenario>, its card checked; a PPO card is not a BC one.
+    shipped = tmp_path / "shipped"
+    shipped.mkdir()
+    checkpoint_card = tmp_path / "checkpoints" / "update_00002.json"
+    npz = ppo.bc.ship(checkpoint_card, method="ppo", target=shipped)
+    assert npz.name == "ppo_psyche.npz"
+    assert json.loads((shipped / "ppo_psyche.json").read_text())["network_file"] == npz.name
+    with pytest.raises(ValueError, match="is a 'ppo' card, not 'bc'"):
+        ppo.bc.ship(checkpoint_card, method="bc", target=shipped)
 
 
 def test_ppo_torchrl_quick_reports_a_return_or_no_episode(tmp_path, capsys):
