@@ -9,8 +9,10 @@ well under a minute.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
+import io
 import json
 import math
 import re
@@ -217,10 +219,20 @@ def test_bc_smallest_run(tmp_path, capsys):
     check_saved_network(tmp_path / "gcnet.npz", 7, 4)
 
 
-def test_ppo_sb3_quick_reports_a_return_or_no_episode(tmp_path, capsys):
+@pytest.fixture(scope="module")
+def ppo_quick_run(tmp_path_factory):
+    """``ppo_sb3.py --quick`` (3 updates, checkpoints every 2): the module, its directory, its
+    printed output."""
+    tmp_path = tmp_path_factory.mktemp("ppo_quick")
     ppo = load_script(ROOT / "baselines" / "ppo_sb3.py")
-    ppo.main(["--quick", "--n-envs", "2", "--checkpoint-every", "2", "--out", str(tmp_path)])
-    out = capsys.readouterr().out
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        ppo.main(["--quick", "--n-envs", "2", "--checkpoint-every", "2", "--out", str(tmp_path)])
+    return ppo, tmp_path, printed.getvalue()
+
+
+def test_ppo_sb3_quick_reports_a_return_or_no_episode(ppo_quick_run):
+    ppo, tmp_path, out = ppo_quick_run
     assert re.search(
         r"mean return of the last 100 episodes: (no episode ended|\S+ after the first rollout, "
         r"\S+ at the end); nominal episode: \w+",
@@ -249,6 +261,32 @@ def test_ppo_sb3_quick_reports_a_return_or_no_episode(tmp_path, capsys):
     assert json.loads((shipped / "ppo_psyche.json").read_text())["network_file"] == npz.name
     with pytest.raises(ValueError, match="is a 'ppo' card, not 'bc'"):
         ppo.bc.ship(checkpoint_card, method="bc", target=shipped)
+
+
+def test_learning_curves_summarise_and_plot_the_runs(ppo_quick_run, tmp_path, capsys):
+    _, run, _ = ppo_quick_run
+    curves = load_script(ROOT / "baselines" / "learning_curves.py")
+    curves.main([str(run), str(run / "curve.json"), "--out", str(tmp_path / "c.png")])
+    out = capsys.readouterr().out
+    assert re.search(r": 3 updates, [\d,]+ samples, .*converged \d+\.\d %", out), out
+    assert "median" in out and "over 2 runs" in out
+    assert (tmp_path / "c.png").stat().st_size > 10_000
+    # The median across runs is taken over the runs that reached each update.
+    median = curves.median_across([np.array([1.0, 2.0, 3.0]), np.array([3.0, np.nan])])
+    np.testing.assert_array_equal(median, [2.0, 2.0, 3.0])
+
+
+def test_select_checkpoint_scores_on_the_dev_split(ppo_quick_run, tmp_path, capsys):
+    _, run, _ = ppo_quick_run
+    select = load_script(ROOT / "baselines" / "select_checkpoint.py")
+    output = tmp_path / "dev.json"
+    select.main([str(run), "--env", "psyche", "--samples", "1", "--output", str(output)])
+    record = json.loads(output.read_text())
+    scored = [Path(s["network"]).name for s in record["scores"]]
+    assert scored == ["update_00002.npz", "gcnet.npz"]
+    assert record["split"] == "dev" and record["best"] in [s["network"] for s in record["scores"]]
+    assert set(record["scores"][0]["score"]) == {"nominal", "IC", "ZOH", "OD", "EX"}
+    assert "best on the dev split" in capsys.readouterr().out
 
 
 def test_ppo_torchrl_quick_reports_a_return_or_no_episode(tmp_path, capsys):

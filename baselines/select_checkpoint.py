@@ -1,0 +1,97 @@
+"""Score a run's checkpoints on the protocol's dev split and name the best, so that the network
+shipped from a run is chosen on data that the test split's figures do not see.
+
+    python baselines/select_checkpoint.py runs/ppo/psyche_ic_s0 --env psyche --every 5
+    python baselines/select_checkpoint.py runs/ppo/psyche_ic_s0/checkpoints/update_01200.npz
+
+A run directory means its ``checkpoints/update_*.npz`` (``baselines/ppo_sb3.py
+--checkpoint-every``) and its final ``gcnet.npz``; ``--every k`` scores every k-th checkpoint
+(the last one always). The score of a network is, on the dev split (``--samples`` episodes per
+kind), the mean over the uncertainty kinds of the share converged in full state, then in
+position (ties); a network whose nominal episode does not converge ranks below every one whose
+does. Writes ``dev_scores.json`` beside the first run (or ``--output``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from dagger import dev_score
+
+from spacegc_envs.evaluation.protocol import CURRENT_PROTOCOL
+from spacegc_envs.scenarios import ENV_IDS, resolve_scenario_name
+
+
+def networks_of(paths: list[Path], every: int) -> list[Path]:
+    found = []
+    for path in paths:
+        if path.suffix == ".npz":
+            found.append(path)
+            continue
+        checkpoints = sorted((path / "checkpoints").glob("update_*.npz"))
+        picked = checkpoints[every - 1 :: every]
+        if checkpoints and checkpoints[-1] not in picked:
+            picked.append(checkpoints[-1])
+        if (path / "gcnet.npz").is_file():
+            picked.append(path / "gcnet.npz")
+        if not picked:
+            raise SystemExit(f"{path}: no checkpoints/update_*.npz and no gcnet.npz")
+        found.extend(picked)
+    return found
+
+
+def rank_key(score: dict) -> tuple:
+    kinds = [k for k in CURRENT_PROTOCOL.kinds if k != "nominal"]
+    mean_x = sum(score[k]["x"] for k in kinds) / len(kinds)
+    mean_r = sum(score[k]["r"] for k in kinds) / len(kinds)
+    return (score["nominal"]["x"] > 0, mean_x, mean_r)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("paths", nargs="+", type=Path, help="run directories or .npz networks")
+    parser.add_argument("--env", required=True, help="scenario name or environment id")
+    parser.add_argument("--samples", type=int, default=30, help="dev episodes per kind")
+    parser.add_argument("--every", type=int, default=1, help="score every k-th checkpoint")
+    parser.add_argument("--output", type=Path, default=None)
+    args = parser.parse_args(argv)
+    env_id = ENV_IDS[resolve_scenario_name(args.env)]
+    scores = []
+    for path in networks_of(args.paths, args.every):
+        start = time.perf_counter()
+        score = dev_score(path, env_id, args.samples)
+        mean_x = rank_key(score)[1]
+        cells = "  ".join(f"{kind} {score[kind]['r']:.0f}/{score[kind]['x']:.0f}" for kind in score)
+        print(f"{path}: {cells}  (mean x {mean_x:.1f}; {time.perf_counter() - start:.0f} s)")
+        scores.append({"network": str(path), "score": score, "mean_x": mean_x})
+    best = max(scores, key=lambda s: rank_key(s["score"]))
+    print(f"best on the dev split: {best['network']} (mean x {best['mean_x']:.1f})")
+    output = args.output
+    if output is None:
+        first = args.paths[0]
+        output = (first if first.is_dir() else first.parent) / "dev_scores.json"
+    output.write_text(
+        json.dumps(
+            {
+                "protocol": CURRENT_PROTOCOL.name,
+                "split": "dev",
+                "samples_per_kind": args.samples,
+                "env_id": env_id,
+                "best": best["network"],
+                "scores": scores,
+            },
+            indent=1,
+        )
+        + "\n"
+    )
+    print(f"wrote {output}")
+
+
+if __name__ == "__main__":
+    main()
