@@ -116,7 +116,8 @@ class Checkpoints(BaseCallback):
         if self.every > 0 and update % self.every == 0:
             self.card.write(
                 self.out / "checkpoints" / f"update_{update:05d}.npz",
-                self.model,
+                self.model.policy.actor_parameters(),
+                self.model.num_timesteps,
                 self.sync.curve,
                 time.perf_counter() - self._start,
             )
@@ -178,26 +179,40 @@ class SyncNetworkIntoEnvs(BaseCallback):
         return True
 
     def _on_rollout_end(self) -> None:
-        buffer = self.model.ep_info_buffer
-        point = {
-            "update": len(self.curve) + 1,
-            "samples": int(self.model.num_timesteps),
-            "mean_return_last_100": float(np.mean([e["r"] for e in buffer])) if buffer else None,
-            "episodes": self._finished,
-            "converged_percent": 100.0 * self._converged / self._finished
-            if self._finished
-            else None,
-            "wall_s": time.perf_counter() - self._start,
-        }
+        returns = [e["r"] for e in self.model.ep_info_buffer]
+        point = curve_point(
+            len(self.curve) + 1,
+            self.model.num_timesteps,
+            returns,
+            self._finished,
+            self._converged,
+            time.perf_counter() - self._start,
+        )
         self.curve.append(point)
         self._finished = self._converged = 0
         if self.log is not None:
-            ret, conv = point["mean_return_last_100"], point["converged_percent"]
-            self.log(
-                f"update {point['update']:4d}  samples {point['samples']:8d}  "
-                f"return {'-' if ret is None else f'{ret:.4g}'}  episodes {point['episodes']:3d}  "
-                f"converged {'-' if conv is None else f'{conv:.0f}'} %  ({point['wall_s']:.0f} s)"
-            )
+            self.log(curve_line(point))
+
+
+def curve_point(update, samples, last_returns, finished, converged, wall_s) -> dict:
+    """One point of the learning curve (``curve.json``; ``baselines/learning_curves.py``)."""
+    return {
+        "update": int(update),
+        "samples": int(samples),
+        "mean_return_last_100": float(np.mean(last_returns)) if len(last_returns) else None,
+        "episodes": int(finished),
+        "converged_percent": 100.0 * converged / finished if finished else None,
+        "wall_s": float(wall_s),
+    }
+
+
+def curve_line(point: dict) -> str:
+    ret, conv = point["mean_return_last_100"], point["converged_percent"]
+    return (
+        f"update {point['update']:4d}  samples {point['samples']:8d}  "
+        f"return {'-' if ret is None else f'{ret:.4g}'}  episodes {point['episodes']:3d}  "
+        f"converged {'-' if conv is None else f'{conv:.0f}'} %  ({point['wall_s']:.0f} s)"
+    )
 
 
 class PolicyCard:
@@ -205,23 +220,38 @@ class PolicyCard:
     the command, commit, recipe, seed, samples seen, wall time, machine and the nominal episode
     flown with the network inside the dynamics."""
 
-    def __init__(self, args, argv, network: GCNet, started_from: dict | None) -> None:
+    def __init__(
+        self,
+        args,
+        argv,
+        network: GCNet,
+        started_from: dict | None,
+        script: str = "baselines/ppo_sb3.py",
+        algorithm: str = "stable-baselines3 PPO",
+    ) -> None:
         self.args, self.network, self.started_from = args, network, started_from
-        self.command = shlex.join(["python", "baselines/ppo_sb3.py", *argv])
-        self.git = bc.git_commit(("baselines/ppo_sb3.py", "spacegc_envs/integrations"))
+        self.algorithm = algorithm
+        self.command = shlex.join(["python", script, *argv])
+        self.git = bc.git_commit((script, "baselines/ppo_sb3.py", "spacegc_envs/integrations"))
 
     def write(
-        self, npz: Path, model, curve: list[dict], wall_s: float, card_path: Path | None = None
+        self,
+        npz: Path,
+        flat: np.ndarray,
+        samples_seen: int,
+        curve: list[dict],
+        wall_s: float,
+        card_path: Path | None = None,
     ) -> dict:
-        """Save the actor to ``npz`` and its card to ``card_path`` (default: beside, .json)."""
+        """Save the actor ``flat`` to ``npz`` and its card to ``card_path`` (default: beside,
+        .json)."""
         args, scenario = self.args, scenario_name_of_env_id(self.args.env)
-        flat = model.policy.actor_parameters()
         npz.parent.mkdir(parents=True, exist_ok=True)
         save_gcnet(
             npz,
             self.network,
             flat,
-            {"trained_with": "stable-baselines3 PPO", "env": args.env, "updates": len(curve)},
+            {"trained_with": self.algorithm, "env": args.env, "updates": len(curve)},
         )
         recipe = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
         card = {
@@ -240,9 +270,9 @@ class PolicyCard:
             "seeds": {"training": args.seed},
             "started_from": self.started_from,
             "training": {
-                "algorithm": "stable-baselines3 PPO",
+                "algorithm": self.algorithm,
                 "updates": len(curve),
-                "samples_seen": int(model.num_timesteps),
+                "samples_seen": int(samples_seen),
                 "training_wall_s": wall_s,
                 "last_update": curve[-1] if curve else None,
             },
@@ -276,7 +306,7 @@ def load_actor(init: str | None, env_id: str, n_inputs: int, n_outputs: int):
     return network, np.asarray(flat, dtype=np.float64)
 
 
-def _digest(flat: np.ndarray) -> str:
+def parameters_digest(flat: np.ndarray) -> str:
     import hashlib
 
     return hashlib.sha256(np.ascontiguousarray(flat, dtype=np.float64).tobytes()).hexdigest()
@@ -405,7 +435,7 @@ def main(argv: list[str] | None = None) -> None:
         )
     # N + D overwrites the buffer's rewards with redistributed raw ones, so the rewards are not
     # normalised then (advantages still are, per minibatch).
-    env = VecNormalize(env, norm_obs=False, norm_reward=not n_plus_d)
+    env = VecNormalize(env, norm_obs=False, norm_reward=not n_plus_d, gamma=args.gamma)
     buffer_kwargs, n_plus_d_callback = sb3_n_plus_d("closest_approach") if n_plus_d else ({}, None)
     model = PPO(
         GCNetActorCriticPolicy,
@@ -436,7 +466,7 @@ def main(argv: list[str] | None = None) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     started_from = None
     if actor is not None:
-        started_from = {"init": args.init, "parameters_sha256": _digest(actor[1])}
+        started_from = {"init": args.init, "parameters_sha256": parameters_digest(actor[1])}
     card = PolicyCard(args, sys.argv[1:] if argv is None else argv, network, started_from)
     checkpoints = Checkpoints(args.out, card, sync, args.checkpoint_every, args.max_wall_s)
     callbacks.append(checkpoints)
@@ -444,7 +474,14 @@ def main(argv: list[str] | None = None) -> None:
     elapsed = time.perf_counter() - start
     updates = len(sync.curve)
 
-    final = card.write(args.out / "gcnet.npz", model, sync.curve, elapsed, args.out / "card.json")
+    final = card.write(
+        args.out / "gcnet.npz",
+        model.policy.actor_parameters(),
+        model.num_timesteps,
+        sync.curve,
+        elapsed,
+        args.out / "card.json",
+    )
     model.save(args.out / "ppo_model.zip")
     (args.out / "curve.json").write_text(json.dumps(sync.curve, indent=1) + "\n")
     info = final["nominal"]  # the deterministic nominal episode, network inside the dynamics

@@ -59,33 +59,85 @@ def load_torchrl_baseline():
 
 def test_torchrl_actor_mean_is_the_integrated_network():
     baseline = load_torchrl_baseline()
-    env = baseline.make_env("SpaceGC/EarthMars-v0", n_envs=2, seed=0)
-    _, mean_network, actor, _ = baseline.make_agent(7, 4, env.action_spec)
-    vector = baseline.vector_env_of(env)
+    env, vector, _ = baseline.make_env("SpaceGC/EarthMars-v0", 2, 0, "nominal", 0.99)
+    network = GCNet.for_rl(7, 4)
+    mean_network, actor, _ = baseline.make_agent(network, None, 4, env.action_spec, 0.1)
     vector.call("set_network_parameters", baseline.flat_parameters(mean_network))
     td = env.reset()
     with torch.no_grad():
         loc = actor(td)["loc"].numpy()
     # The actor's mean (float32 torch) is the network the lanes integrate (float64 heyoka).
     np.testing.assert_allclose(loc, np.array(vector.call("network_action")), atol=1e-6)
+    # SB3's initialisation (the action layer's gain 0.01): the first actions are near 0.
+    assert np.abs(loc).max() < 0.05
     rollout = env.rollout(5, actor, break_when_any_done=False)
     assert rollout["action"].shape == (2, 5, 4)
     assert np.isfinite(rollout["next", "reward"].numpy()).all()
 
 
-def test_torchrl_training_syncs_every_batch_into_the_batched_env():
+def test_torchrl_training_syncs_every_batch_into_the_batched_env(tmp_path):
     baseline = load_torchrl_baseline()
-    network, mean_network, env, synced, _, _ = baseline.train(
-        "SpaceGC/GTOC11-v0", iterations=3, n_envs=2, seed=0, episodes_per_batch=1
+    args = baseline.parse_args(
+        ["--env", "SpaceGC/GTOC11-v0", "--n-envs", "2", "--quick", "--out", str(tmp_path)]
     )
+    network = GCNet.for_rl(6, 3)
+    mean_network, vector, synced, _, curve = baseline.train(args, network, None)
     # One sync before each of the 3 batches and one at the end; the weights changed in between,
     # and the lanes now hold the trained network.
-    assert len(synced) == 4
+    assert len(synced) == 4 and len(curve) == 3
     assert all(not np.array_equal(a, b) for a, b in itertools.pairwise(synced))
     final = baseline.flat_parameters(mean_network)
-    for lane_weights in baseline.vector_env_of(env).call("network_parameters"):
+    for lane_weights in vector.call("network_parameters"):
         np.testing.assert_array_equal(lane_weights, final)
-    assert network == GCNet.for_rl(6, 3)
+    assert [p["update"] for p in curve] == [1, 2, 3]
+    assert curve[-1]["samples"] == 3 * (curve[0]["samples"])
+
+
+class _ScriptedVectorEnv(gym.vector.VectorEnv):
+    """Three lanes whose rewards and episode ends are given in advance."""
+
+    def __init__(self, rewards, dones):
+        self.num_envs = 3
+        self.single_observation_space = gym.spaces.Box(-1, 1, (1,))
+        self.single_action_space = gym.spaces.Box(-1, 1, (1,))
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, 3)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, 3)
+        self._rewards, self._dones, self._t = rewards, dones, 0
+
+    def step(self, actions):
+        reward, done = self._rewards[self._t], self._dones[self._t]
+        self._t += 1
+        return np.zeros((3, 1)), reward, done, np.zeros(3, dtype=bool), {}
+
+
+def test_torchrl_reward_scaling_is_sb3_vecnormalize():
+    """ReturnScaledReward gives the rewards that SB3's VecNormalize(norm_obs=False) gives, on a
+    stream with large terminal rewards and episode ends, clipping included."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    baseline = load_torchrl_baseline()
+    rng = np.random.default_rng(3)
+    steps = 200
+    dones = rng.random((steps, 3)) < 0.05
+    dones[:100] = False  # a first terminal reward long after the start: it is clipped
+    dones[100, 0] = True
+    rewards = -0.01 * rng.random((steps, 3)) - np.where(dones, 1e4 * rng.random((steps, 3)), 0.0)
+    ours = baseline.ReturnScaledReward(_ScriptedVectorEnv(rewards, dones), gamma=0.99)
+    reference = VecNormalize.__new__(VecNormalize)  # only its reward statistics are used
+    reference.gamma, reference.epsilon, reference.clip_reward = 0.99, 1e-8, 10.0
+    reference.norm_reward, reference.returns = True, np.zeros(3)
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+    reference.ret_rms = RunningMeanStd(shape=())
+    clipped = 0
+    for t in range(steps):
+        _, scaled, *_ = ours.step(np.zeros((3, 1)))
+        reference._update_reward(rewards[t])
+        expected = reference.normalize_reward(rewards[t])
+        reference.returns[dones[t]] = 0.0
+        np.testing.assert_allclose(scaled, expected, rtol=1e-6)
+        clipped += int(np.sum(np.abs(expected) == 10.0))
+    assert clipped > 0  # the stream reached the clip
 
 
 def test_sb3_baseline_quick_run_with_n_plus_d_on_the_batched_env(tmp_path):
@@ -99,7 +151,7 @@ def test_sb3_baseline_quick_run_with_n_plus_d_on_the_batched_env(tmp_path):
         timeout=600,
     )
     assert result.returncode == 0, result.stderr[-2000:]
-    assert "deterministic episode" in result.stdout
+    assert "nominal episode" in result.stdout
     assert (tmp_path / "gcnet.npz").exists()
 
 

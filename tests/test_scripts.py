@@ -292,15 +292,20 @@ def test_select_checkpoint_scores_on_the_dev_split(ppo_quick_run, tmp_path, caps
 def test_ppo_torchrl_quick_reports_a_return_or_no_episode(tmp_path, capsys):
     pytest.importorskip("torchrl")
     ppo = load_script(ROOT / "baselines" / "ppo_torchrl.py")
-    ppo.main(["--quick", "--n-envs", "2", "--out", str(tmp_path)])
+    ppo.main(["--quick", "--n-envs", "2", "--checkpoint-every", "2", "--out", str(tmp_path)])
     out = capsys.readouterr().out
     assert re.search(
-        r"\((no episode ended|mean return of the episodes that ended in the latest batch with "
-        r"any: \S+)\); deterministic episode: \w+",
+        r"\((no episode ended|mean return of the last 100 training episodes: \S+)\); "
+        r"nominal episode: \w+",
         out,
     ), out
     assert "nan" not in out
     check_saved_network(tmp_path / "gcnet.npz", 7, 4)
+    card = json.loads((tmp_path / "card.json").read_text())
+    assert card["method"] == "ppo" and card["training"]["algorithm"] == "TorchRL PPO"
+    assert card["training"]["updates"] == 3
+    assert (tmp_path / "checkpoints" / "update_00002.json").is_file()
+    assert len(json.loads((tmp_path / "curve.json").read_text())) == 3
 
 
 def test_render_speed_table(capsys):
