@@ -130,6 +130,42 @@ class Checkpoints(BaseCallback):
         return not self.stopped_by_wall_time
 
 
+class PhaseTimes:
+    """Wall time spent in each phase of training, measured by wrapping the model's methods:
+    ``env`` (the vector env's steps, integration and everything under it), ``policy`` (the
+    actor-critic's forward passes while collecting), ``update`` (SB3's ``train``: the PPO
+    epochs); what is left of the total is SB3's own loop and the callbacks."""
+
+    def __init__(self, model) -> None:
+        self.seconds = {"env": 0.0, "policy": 0.0, "update": 0.0}
+        self._wrap(model.env, "step", "env")
+        self._wrap(model.policy, "forward", "policy")
+        self._wrap(model, "train", "update")
+
+    def _wrap(self, owner, name: str, phase: str) -> None:
+        inner = getattr(owner, name)
+
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                self.seconds[phase] += time.perf_counter() - start
+
+        setattr(owner, name, timed)
+
+    def line(self, total_s: float, samples: int) -> str:
+        parts = [
+            f"{phase} {seconds / samples * 1e6:.1f} us ({100 * seconds / total_s:.0f} %)"
+            for phase, seconds in self.seconds.items()
+        ]
+        rest = total_s - sum(self.seconds.values())
+        return (
+            f"timings per sample: {', '.join(parts)}, rest {rest / samples * 1e6:.1f} us "
+            f"({100 * rest / total_s:.0f} %); {samples / total_s:.0f} samples/s"
+        )
+
+
 class CriticWarmup(BaseCallback):
     """Hold the actor (and its log std) fixed for the first ``updates`` updates, so that a
     warm-started actor is not moved by advantages from a critic that has learnt nothing yet."""
@@ -379,6 +415,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--max-wall-s", type=float, default=None, help="stop after this many seconds of training"
     )
+    parser.add_argument(
+        "--batch-size", type=int, default=256, help="PPO minibatch size (SB3's 64; ours 256)"
+    )
+    parser.add_argument(
+        "--timings",
+        action="store_true",
+        help="print where the training time goes (environment, policy, update)",
+    )
     parser.add_argument("--quick", action="store_true", help="3 small updates")
     parser.add_argument(
         "--ship",
@@ -446,7 +490,7 @@ def main(argv: list[str] | None = None) -> None:
         gamma=args.gamma,
         gae_lambda=args.gae_lambda,
         n_steps=n_steps,
-        batch_size=min(256, n_steps * args.n_envs),
+        batch_size=min(args.batch_size, n_steps * args.n_envs),
         seed=args.seed,
         device="cpu",
         verbose=0,
@@ -458,6 +502,7 @@ def main(argv: list[str] | None = None) -> None:
         np.testing.assert_allclose(model.policy.actor_parameters(), actor[1], rtol=1e-6, atol=1e-7)
     torch.set_num_threads(1)
 
+    phases = PhaseTimes(model) if args.timings else None
     start = time.perf_counter()
     sync = SyncNetworkIntoEnvs(log=None if args.quick else lambda line: print(line, flush=True))
     callbacks = [sync] if n_plus_d_callback is None else [sync, n_plus_d_callback]
@@ -473,6 +518,8 @@ def main(argv: list[str] | None = None) -> None:
     model.learn(total_timesteps=updates * n_steps * args.n_envs, callback=CallbackList(callbacks))
     elapsed = time.perf_counter() - start
     updates = len(sync.curve)
+    if phases is not None:
+        print(phases.line(elapsed, int(model.num_timesteps)), flush=True)
 
     final = card.write(
         args.out / "gcnet.npz",
