@@ -359,6 +359,37 @@ def compose(wrappers):
     return wrap
 
 
+def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
+    """The recipe's options that both PPO baselines (SB3 and TorchRL) take."""
+    parser.add_argument(
+        "--init",
+        default=None,
+        help="warm start: the actor from a G&CNET file (gcnet:PATH) or this suite's shipped "
+        "network of the case (bc); default: the paper's RL actor from scratch",
+    )
+    parser.add_argument(
+        "--initial-conditions",
+        choices=("nominal", "IC"),
+        default="nominal",
+        help="train from the nominal start or under the case's IC preset (the paper's RL)",
+    )
+    parser.add_argument(
+        "--log-std-init", type=float, default=math.log(0.1), help="initial log std (paper: ln 0.1)"
+    )
+    parser.add_argument("--lr", type=float, default=3e-4, help="learning rate (paper: 3e-4)")
+    parser.add_argument("--gamma", type=float, default=0.99, help="discount (SB3's default)")
+    parser.add_argument("--gae-lambda", type=float, default=0.95, help="GAE lambda (SB3's)")
+    parser.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=0,
+        help="write the actor with its card and the curve every N updates (0: only at the end)",
+    )
+    parser.add_argument(
+        "--max-wall-s", type=float, default=None, help="stop after this many seconds of training"
+    )
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="SpaceGC/Psyche-v0")
@@ -383,38 +414,12 @@ def main(argv: list[str] | None = None) -> None:
         help="output directory (default runs/ppo_sb3; runs/ is git-ignored)",
     )
     parser.add_argument(
-        "--init",
-        default=None,
-        help="warm start: the actor from a G&CNET file (gcnet:PATH) or this suite's shipped "
-        "network of the case (bc); default: the paper's RL actor from scratch",
-    )
-    parser.add_argument(
-        "--initial-conditions",
-        choices=("nominal", "IC"),
-        default="nominal",
-        help="train from the nominal start or under the case's IC preset (the paper's RL)",
-    )
-    parser.add_argument(
-        "--log-std-init", type=float, default=math.log(0.1), help="initial log std (paper: ln 0.1)"
-    )
-    parser.add_argument("--lr", type=float, default=3e-4, help="learning rate (paper: 3e-4)")
-    parser.add_argument(
         "--critic-warmup",
         type=int,
         default=0,
         help="updates that train the critic only, the actor held (for a warm start)",
     )
-    parser.add_argument("--gamma", type=float, default=0.99, help="discount (SB3's default)")
-    parser.add_argument("--gae-lambda", type=float, default=0.95, help="GAE lambda (SB3's)")
-    parser.add_argument(
-        "--checkpoint-every",
-        type=int,
-        default=0,
-        help="write the actor and the curve every N updates (0: only at the end)",
-    )
-    parser.add_argument(
-        "--max-wall-s", type=float, default=None, help="stop after this many seconds of training"
-    )
+    add_recipe_arguments(parser)
     parser.add_argument(
         "--batch-size", type=int, default=256, help="PPO minibatch size (SB3's 64; ours 256)"
     )

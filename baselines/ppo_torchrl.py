@@ -64,7 +64,14 @@ from torchrl.objectives.value import GAE
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ppo_sb3 import PolicyCard, curve_line, curve_point, load_actor, parameters_digest
+from ppo_sb3 import (
+    PolicyCard,
+    add_recipe_arguments,
+    curve_line,
+    curve_point,
+    load_actor,
+    parameters_digest,
+)
 
 import spacegc_envs  # noqa: F401  (registration)
 from spacegc_envs.gcnet import GCNet, flat_parameters
@@ -322,33 +329,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=Path("runs/ppo_torchrl"),
         help="output directory (default runs/ppo_torchrl; runs/ is git-ignored)",
     )
-    parser.add_argument(
-        "--init",
-        default=None,
-        help="warm start: the actor from a G&CNET file (gcnet:PATH) or this suite's shipped "
-        "network of the case (bc); default: the paper's RL actor from scratch",
-    )
-    parser.add_argument(
-        "--initial-conditions",
-        choices=("nominal", "IC"),
-        default="nominal",
-        help="train from the nominal start or under the case's IC preset (the paper's RL)",
-    )
-    parser.add_argument(
-        "--log-std-init", type=float, default=math.log(0.1), help="initial log std (paper: ln 0.1)"
-    )
-    parser.add_argument("--lr", type=float, default=3e-4, help="learning rate (paper: 3e-4)")
-    parser.add_argument("--gamma", type=float, default=0.99)
-    parser.add_argument("--gae-lambda", type=float, default=0.95)
-    parser.add_argument(
-        "--checkpoint-every",
-        type=int,
-        default=0,
-        help="write the actor with its card and the curve every N iterations (0: only at the end)",
-    )
-    parser.add_argument(
-        "--max-wall-s", type=float, default=None, help="stop after this many seconds of training"
-    )
+    add_recipe_arguments(parser)
     parser.add_argument("--quick", action="store_true", help="3 small iterations")
     return parser.parse_args(argv)
 
