@@ -25,7 +25,6 @@ CARD_KEYS = (
     "git",
     "recipe",
     "seeds",
-    "data",
     "training",
     "wall_time_s",
     "machine",
@@ -34,7 +33,7 @@ CARD_KEYS = (
 
 
 def test_something_is_shipped():
-    assert SHIPPED and all(m == "bc" for m, _ in SHIPPED)
+    assert SHIPPED and {m for m, _ in SHIPPED} <= {"bc", "ppo"}
 
 
 @pytest.mark.parametrize("method, scenario", SHIPPED)
@@ -50,9 +49,13 @@ def test_card_describes_its_file(method, scenario):
     assert policy.path.name == card["network_file"] == f"{method}_{scenario}.npz"
     assert policies.sha256(policy.path) == card["sha256"]
     assert len(card["git"]["commit"]) == 40
-    assert 0 <= card["seeds"]["data"] < 2**30 and 0 <= card["seeds"]["training"] < 2**30
+    assert 0 <= card["seeds"]["training"] < 2**30
     assert card["training"]["samples_seen"] > 0 and card["wall_time_s"]["total"] > 0
-    assert card["data"]["trajectories"] > 0
+    if method == "bc":  # cloned from optimal examples: the data are part of the recipe
+        assert 0 <= card["seeds"]["data"] < 2**30 and card["data"]["trajectories"] > 0
+    else:  # learnt from its own episodes: the updates are
+        assert card["training"]["algorithm"] in ("stable-baselines3 PPO", "TorchRL PPO")
+        assert card["training"]["updates"] > 0
     assert isinstance(policy.network, GCNet)
     assert policy.parameters.shape == (policy.network.n_parameters,)
     # Loading by env id gives the same network; each load gets its own copy of the weights.
