@@ -380,6 +380,16 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gamma", type=float, default=0.99, help="discount (SB3's default)")
     parser.add_argument("--gae-lambda", type=float, default=0.95, help="GAE lambda (SB3's)")
     parser.add_argument(
+        "--lambert-alpha-grid",
+        type=float,
+        nargs="+",
+        default=None,
+        metavar="ALPHA",
+        help="the training environments' Lambert arc durations, as fractions of the time the "
+        "engine needs to accrue c_v (default: the scenario's, the paper's 0.05 0.1 0.2); the "
+        "Psyche recipe adds 0.5 1 (see the module doc)",
+    )
+    parser.add_argument(
         "--checkpoint-every",
         type=int,
         default=0,
@@ -388,6 +398,13 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-wall-s", type=float, default=None, help="stop after this many seconds of training"
     )
+
+
+def reward_options(args) -> dict:
+    """The scenario options of the training environments' reward (none: the paper's)."""
+    if args.lambert_alpha_grid is None:
+        return {}
+    return {"lambert_alpha_grid": tuple(args.lambert_alpha_grid)}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -467,7 +484,7 @@ def main(argv: list[str] | None = None) -> None:
         wrappers.append(get_preset(scenario_name_of_env_id(args.env), "IC").wrap)
     if n_plus_d:
         wrappers.append(RedistributionRecorder)
-    env_kwargs = {"control_mode": "integrated", "network": network}
+    env_kwargs = {"control_mode": "integrated", "network": network, **reward_options(args)}
     if args.vec_env == "batched":
         env = batched_sb3_vec_env(
             args.env, n_envs=args.n_envs, seed=args.seed, lane_wrappers=wrappers, **env_kwargs

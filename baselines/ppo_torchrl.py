@@ -71,6 +71,7 @@ from ppo_sb3 import (
     curve_point,
     load_actor,
     parameters_digest,
+    reward_options,
 )
 
 import spacegc_envs  # noqa: F401  (registration)
@@ -176,7 +177,14 @@ def orthogonal_init(module: nn.Module, last_gain: float) -> None:
         nn.init.zeros_(linear.bias)
 
 
-def make_env(env_id: str, n_envs: int, seed: int, initial_conditions: str, gamma: float):
+def make_env(
+    env_id: str,
+    n_envs: int,
+    seed: int,
+    initial_conditions: str,
+    gamma: float,
+    scenario_options: dict | None = None,
+):
     warnings.filterwarnings("ignore", message="Support of VecNormV2 for containers")
     lane_wrappers = []
     if initial_conditions == "IC":
@@ -187,6 +195,7 @@ def make_env(env_id: str, n_envs: int, seed: int, initial_conditions: str, gamma
         control_mode="integrated",
         autoreset_mode=AutoresetMode.DISABLED,  # TorchRL resets finished lanes itself
         lane_wrappers=lane_wrappers,
+        **(scenario_options or {}),
     )
     outcomes = EpisodeOutcomes(vector)
     # Observations are not normalised: the network inside the dynamics sees the raw
@@ -227,7 +236,12 @@ def train(args, network: GCNet, flat, card: PolicyCard | None = None, log=print)
     weights synced per batch, seconds, curve)``."""
     torch.manual_seed(args.seed)
     env, vector, outcomes = make_env(
-        args.env, args.n_envs, args.seed, args.initial_conditions, args.gamma
+        args.env,
+        args.n_envs,
+        args.seed,
+        args.initial_conditions,
+        args.gamma,
+        reward_options(args),
     )
     scenario = vector.envs[0].unwrapped.scenario
     n_actions = env.action_spec.shape[-1]
