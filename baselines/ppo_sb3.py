@@ -23,6 +23,16 @@ not pull the actor off (measured on Psyche: 3 such updates moved the BC network'
 from 1471 m / 20.4 m/s to 3564 m / 34.2 m/s). ``--initial-conditions IC`` trains under the case's
 IC preset, as the paper's RL does.
 
+``--lambert-alpha-grid`` sets the training environments' Lambert arc durations (the reward's
+``Scenario.lambert_alpha_grid``: dt_L = alpha c_v m / T_max, the best arc over the grid). With the
+paper's grid (0.05, 0.1, 0.2: arcs of 5-22 s on Psyche) the terminal penalty is dominated by the
+1-1.6 km between the 1 km event and the target, which the optimum itself leaves: measured on
+Psyche's nominal episode, a landing 1132 m and 53.3 m/s from the target (not converged) returns
+-352.8, above the shipped BC network's converged, near-optimal 1471 m and 20.4 m/s (-496.5), and
+PPO trained on it settles at 28-53 m/s. Adding 0.5 and 1 (an arc as long as the engine needs to
+accrue c_v: 110 s) makes the velocity error count: the same two episodes return -233.5 and -111.6.
+The evaluation does not use the reward, so the protocol's figures are comparable either way.
+
 Writes ``gcnet.npz`` (the trained network, for ``spacegc-envs evaluate --policy gcnet:PATH``) and
 the SB3 model to ``--out`` (default under ``./runs``, which git ignores).
 """

@@ -197,3 +197,19 @@ def test_sb3_warm_start_from_the_shipped_bc_network_flies_it_until_the_critic_wa
     )
     with pytest.raises(SystemExit, match="does not fit"):
         baseline.load_actor("bc", "SpaceGC/Psyche-v0", 6, 3)
+
+
+def test_the_lambert_alpha_grid_option_reaches_every_training_lane():
+    from spacegc_envs.integrations.sb3_vec_env import batched_sb3_vec_env
+
+    baseline = load_baseline()
+    parser = __import__("argparse").ArgumentParser()
+    baseline.add_recipe_arguments(parser)
+    assert baseline.reward_options(parser.parse_args([])) == {}
+    options = baseline.reward_options(parser.parse_args(["--lambert-alpha-grid", "0.5", "1"]))
+    assert options == {"lambert_alpha_grid": (0.5, 1.0)}
+    env = batched_sb3_vec_env("SpaceGC/Psyche-v0", n_envs=2, seed=0, **options)
+    grids = {lane.unwrapped.scenario.lambert_alpha_grid for lane in env.vector.envs}
+    assert grids == {(0.5, 1.0)}
+    with pytest.raises(ValueError, match="lambert_alpha_grid"):
+        batched_sb3_vec_env("SpaceGC/Psyche-v0", n_envs=1, lambert_alpha_grid=(0.0,))
