@@ -4,11 +4,16 @@ against samples seen.
     python baselines/learning_curves.py runs/ppo/psyche_ic_s0 runs/ppo/psyche_ic_s1 \\
         runs/ppo/psyche_ic_s2 --title "Psyche, PPO from scratch under IC" --out curves.png
 
-Each run directory holds the ``curve.json`` that ``baselines/ppo_sb3.py`` writes (one point per
-update: samples, the mean return of the last 100 episodes, the share of the update's finished
-training episodes that converged). The median is taken across runs at each update index, over
-the runs that reached it, so a seed that stopped early does not shorten the others. Prints, per
-run and as median [min, max], the last point's figures.
+    python baselines/learning_curves.py "paper's reward=runs/ppo/a_s0" "paper's reward=runs/ppo/a_s1" \
+        "longer arcs=runs/ppo/b_s0" "longer arcs=runs/ppo/b_s1" --out compare.png
+
+Each run directory holds the ``curve.json`` that ``baselines/ppo_sb3.py`` and
+``baselines/ppo_torchrl.py`` write (one point per update: samples, the mean return of the last 100
+episodes, the share of the update's finished training episodes that converged). ``LABEL=DIR``
+puts runs in groups (a recipe's seeds): each group gets one colour and its median, taken across
+its runs at each update index over the runs that reached it, so a seed that stopped early does
+not shorten the others. Prints, per run and per group as median [min, max], the last point's
+figures.
 """
 
 from __future__ import annotations
@@ -54,52 +59,63 @@ def median_across(arrays: list[np.ndarray]) -> np.ndarray:
     return out
 
 
-def summary(runs: list[Path], curves: list[list[dict]], window: int) -> list[str]:
+def summary(runs: list[Path], curves: list[list[dict]], window: int, labels=None) -> list[str]:
+    labels = labels or [""] * len(runs)
     lines = []
-    finals = []
-    for run, curve in zip(runs, curves, strict=True):
+    finals: dict[str, list[tuple]] = {}
+    for run, curve, label in zip(runs, curves, labels, strict=True):
         converged = smoothed(column(curve, "converged_percent"), window)[-1]
         last = curve[-1]
-        finals.append((last["samples"], last["mean_return_last_100"], converged, last["wall_s"]))
+        finals.setdefault(label, []).append((last["mean_return_last_100"], converged))
         lines.append(
-            f"{run}: {len(curve)} updates, {last['samples']:,} samples, "
-            f"{last['wall_s']:.0f} s; return (last 100 episodes) {last['mean_return_last_100']:.4g}; "
-            f"converged {converged:.1f} % (training episodes, last {window} updates)"
+            f"{(label + ': ') if label else ''}{run}: {len(curve)} updates, "
+            f"{last['samples']:,} samples, {last['wall_s']:.0f} s; return (last 100 episodes) "
+            f"{last['mean_return_last_100']:.4g}; converged {converged:.1f} % (training "
+            f"episodes, last {window} updates)"
         )
-    if len(curves) > 1:
-        for k, name in ((1, "return"), (2, "converged %")):
-            values = np.array([f[k] for f in finals], dtype=float)
+    for label, group in finals.items():
+        if len(group) < 2:
+            continue
+        for k, name in ((0, "return"), (1, "converged %")):
+            values = np.array([f[k] for f in group], dtype=float)
             lines.append(
-                f"{name}: median {np.median(values):.4g} [min {values.min():.4g}, "
-                f"max {values.max():.4g}] over {len(values)} runs"
+                f"{(label + ': ') if label else ''}{name}: median {np.median(values):.4g} "
+                f"[min {values.min():.4g}, max {values.max():.4g}] over {len(values)} runs"
             )
     return lines
 
 
-def plot(runs, curves, out: Path, title: str, window: int) -> None:
+def plot(runs, curves, out: Path, title: str, window: int, labels=None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    labels = labels or [""] * len(runs)
     fig, (ax_return, ax_converged) = plt.subplots(1, 2, figsize=(11, 4))
-    returns, rates = [], []
-    for run, curve in zip(runs, curves, strict=True):
-        samples = column(curve, "samples") / 1e6
-        ret = column(curve, "mean_return_last_100")
-        rate = smoothed(column(curve, "converged_percent"), window)
-        returns.append(ret)
-        rates.append(rate)
-        ax_return.plot(samples, ret, lw=0.8, alpha=0.5, label=run.name)
-        ax_converged.plot(samples, rate, lw=0.8, alpha=0.5, label=run.name)
-    longest = max(curves, key=len)
-    samples = column(longest, "samples") / 1e6
-    if len(curves) > 1:
-        ax_return.plot(samples, median_across(returns), color="k", lw=1.8, label="median")
-        ax_converged.plot(samples, median_across(rates), color="k", lw=1.8, label="median")
+    groups = list(dict.fromkeys(labels))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for g, group in enumerate(groups):
+        members = [(r, c) for r, c, lab in zip(runs, curves, labels, strict=True) if lab == group]
+        colour = colours[g % len(colours)] if len(groups) > 1 else None
+        returns, rates = [], []
+        for run, curve in members:
+            samples = column(curve, "samples") / 1e6
+            returns.append(column(curve, "mean_return_last_100"))
+            rates.append(smoothed(column(curve, "converged_percent"), window))
+            thin = {"lw": 0.7, "alpha": 0.45, "color": colour}
+            name = None if len(groups) > 1 else run.name
+            ax_return.plot(samples, returns[-1], label=name, **thin)
+            ax_converged.plot(samples, rates[-1], label=name, **thin)
+        if len(members) > 1 or len(groups) > 1:
+            samples = column(max((c for _, c in members), key=len), "samples") / 1e6
+            name = f"{group} (median of {len(members)})" if group else "median"
+            bold = {"lw": 1.8, "color": colour or "k"}
+            ax_return.plot(samples, median_across(returns), label=name, **bold)
+            ax_converged.plot(samples, median_across(rates), label=name, **bold)
     ax_return.set_yscale("symlog", linthresh=100.0)
     ax_return.set_ylabel("mean return of the last 100 episodes")
-    ax_converged.set_ylabel(f"training episodes converged, % (mean of {window} updates)")
+    ax_converged.set_ylabel(f"training episodes converged, %\n(mean of {window} updates)")
     ax_converged.set_ylim(-2, 102)
     for ax in (ax_return, ax_converged):
         ax.set_xlabel("samples seen (millions)")
@@ -112,20 +128,29 @@ def plot(runs, curves, out: Path, title: str, window: int) -> None:
     plt.close(fig)
 
 
+def split_label(argument: str) -> tuple[str, Path]:
+    """``"LABEL=DIR"`` or ``"DIR"``."""
+    label, sep, path = argument.rpartition("=")
+    return (label, Path(path)) if sep else ("", Path(argument))
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs="+", type=Path, help="run directories (or curve.json files)")
+    parser.add_argument(
+        "runs", nargs="+", help="run directories (or curve.json files), each DIR or LABEL=DIR"
+    )
     parser.add_argument("--out", type=Path, default=None, help="PNG to write (default: none)")
     parser.add_argument("--title", default="PPO learning curves")
     parser.add_argument(
         "--window", type=int, default=20, help="updates averaged for the convergence rate"
     )
     args = parser.parse_args(argv)
-    curves = [read_curve(run) for run in args.runs]
-    for line in summary(args.runs, curves, args.window):
+    labels, runs = zip(*(split_label(a) for a in args.runs), strict=True)
+    curves = [read_curve(run) for run in runs]
+    for line in summary(list(runs), curves, args.window, list(labels)):
         print(line)
     if args.out is not None:
-        plot(args.runs, curves, args.out, args.title, args.window)
+        plot(list(runs), curves, args.out, args.title, args.window, list(labels))
         print(f"wrote {args.out}")
 
 

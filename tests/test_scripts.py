@@ -271,6 +271,13 @@ def test_learning_curves_summarise_and_plot_the_runs(ppo_quick_run, tmp_path, ca
     assert re.search(r": 3 updates, [\d,]+ samples, .*converged \d+\.\d %", out), out
     assert "median" in out and "over 2 runs" in out
     assert (tmp_path / "c.png").stat().st_size > 10_000
+    # Labelled groups: a median per group of two or more.
+    curves.main(
+        [f"a={run}", f"a={run / 'curve.json'}", f"b={run}", "--out", str(tmp_path / "g.png")]
+    )
+    out = capsys.readouterr().out
+    assert out.count("a: return: median") == 1 and "b: return" not in out
+    assert (tmp_path / "g.png").stat().st_size > 10_000
     # The median across runs is taken over the runs that reached each update.
     median = curves.median_across([np.array([1.0, 2.0, 3.0]), np.array([3.0, np.nan])])
     np.testing.assert_array_equal(median, [2.0, 2.0, 3.0])
