@@ -654,7 +654,9 @@ def run_case(
     return card
 
 
-def ship(run_dir: Path, method: str = "bc", target: Path | None = None) -> Path:
+def ship(
+    run_dir: Path, method: str = "bc", target: Path | None = None, extra: dict | None = None
+) -> Path:
     """Copy a trained run (``gcnet.npz`` + ``card.json``) into spacegc_envs/policies/ as
     ``<method>_<scenario>.npz`` and ``.json``; checks the card's sha256 first. ``run_dir`` may
     also be a card file itself (a checkpoint's ``update_NNNNN.json``), its network beside it."""
@@ -671,6 +673,7 @@ def ship(run_dir: Path, method: str = "bc", target: Path | None = None) -> Path:
     target = ROOT / "spacegc_envs" / "policies" if target is None else Path(target)
     (target / f"{stem}.npz").write_bytes(npz.read_bytes())
     card["network_file"] = f"{stem}.npz"
+    card.update(extra or {})  # e.g. how the shipped network was chosen among candidates
     (target / f"{stem}.json").write_text(json.dumps(card, indent=1) + "\n")
     return target / f"{stem}.npz"
 

@@ -417,6 +417,22 @@ def reward_options(args) -> dict:
     return {"lambert_alpha_grid": tuple(args.lambert_alpha_grid)}
 
 
+def selection_summary(dev_scores: Path) -> dict:
+    """How a shipped network was chosen: the dev-split scores of ``select_checkpoint.py``."""
+    record = json.loads(Path(dev_scores).read_text())
+    best = next(s for s in record["scores"] if s["network"] == record["best"])
+    return {
+        "criterion": "the best on the protocol's dev split: mean over the uncertainty kinds of "
+        "the share converged in full state (baselines/select_checkpoint.py)",
+        "protocol": record["protocol"],
+        "split": record["split"],
+        "samples_per_kind": record["samples_per_kind"],
+        "candidates": [s["network"] for s in record["scores"]],
+        "chosen": best["network"],
+        "chosen_dev_score": best["score"],
+    }
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="SpaceGC/Psyche-v0")
@@ -464,9 +480,18 @@ def main(argv: list[str] | None = None) -> None:
         help="copy a trained run (its card.json) or a checkpoint (checkpoints/update_N.json) "
         "into spacegc_envs/policies/ as ppo_<scenario> and exit",
     )
+    parser.add_argument(
+        "--selection",
+        type=Path,
+        default=None,
+        metavar="DEV_SCORES",
+        help="with --ship: the dev_scores.json of baselines/select_checkpoint.py that chose the "
+        "network, summarised into the card",
+    )
     args = parser.parse_args(argv)
     if args.ship is not None:
-        print(f"shipped {bc.ship(args.ship, method='ppo')}")
+        extra = {} if args.selection is None else {"selection": selection_summary(args.selection)}
+        print(f"shipped {bc.ship(args.ship, method='ppo', extra=extra)}")
         return
 
     probe = gym.make(args.env)

@@ -256,9 +256,19 @@ def test_ppo_sb3_quick_reports_a_return_or_no_episode(ppo_quick_run):
     shipped = tmp_path / "shipped"
     shipped.mkdir()
     checkpoint_card = tmp_path / "checkpoints" / "update_00002.json"
-    npz = ppo.bc.ship(checkpoint_card, method="ppo", target=shipped)
+    select = load_script(ROOT / "baselines" / "select_checkpoint.py")
+    dev_scores = shipped / "dev.json"
+    select.main(
+        [str(checkpoint_card.with_suffix(".npz")), "--env", "psyche", "--samples", "1"]
+        + ["--output", str(dev_scores)]
+    )
+    extra = {"selection": ppo.selection_summary(dev_scores)}
+    npz = ppo.bc.ship(checkpoint_card, method="ppo", target=shipped, extra=extra)
     assert npz.name == "ppo_psyche.npz"
-    assert json.loads((shipped / "ppo_psyche.json").read_text())["network_file"] == npz.name
+    card = json.loads((shipped / "ppo_psyche.json").read_text())
+    assert card["network_file"] == npz.name
+    assert card["selection"]["chosen"].endswith("update_00002.npz")
+    assert card["selection"]["split"] == "dev" and "IC" in card["selection"]["chosen_dev_score"]
     with pytest.raises(ValueError, match="is a 'ppo' card, not 'bc'"):
         ppo.bc.ship(checkpoint_card, method="bc", target=shipped)
 
