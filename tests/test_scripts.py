@@ -258,10 +258,8 @@ def test_ppo_sb3_quick_reports_a_return_or_no_episode(ppo_quick_run):
     checkpoint_card = tmp_path / "checkpoints" / "update_00002.json"
     select = load_script(ROOT / "baselines" / "select_checkpoint.py")
     dev_scores = shipped / "dev.json"
-    select.main(
-        [str(checkpoint_card.with_suffix(".npz")), "--env", "psyche", "--samples", "1"]
-        + ["--output", str(dev_scores)]
-    )
+    checkpoint_npz = str(checkpoint_card.with_suffix(".npz"))
+    select.main([checkpoint_npz, "--env", "psyche", "--samples", "1", "--output", str(dev_scores)])
     extra = {"selection": ppo.selection_summary(dev_scores)}
     npz = ppo.bc.ship(checkpoint_card, method="ppo", target=shipped, extra=extra)
     assert npz.name == "ppo_psyche.npz"
