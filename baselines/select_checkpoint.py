@@ -9,12 +9,15 @@ A run directory means its ``checkpoints/update_*.npz`` (``baselines/ppo_sb3.py
 (the last one always). The score of a network is, on the dev split (``--samples`` episodes per
 kind), the mean over the uncertainty kinds of the share converged in full state, then in
 position (ties); a network whose nominal episode does not converge ranks below every one whose
-does. Writes ``dev_scores.json`` beside the first run (or ``--output``).
+does. Writes ``dev_scores.json`` beside the first run (or ``--output``); a network already
+scored there (same file contents, same samples per kind) is not flown again, so a run can be
+scored while it trains and again when it ends.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import time
@@ -62,20 +65,26 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args(argv)
     env_id = ENV_IDS[resolve_scenario_name(args.env)]
-    scores = []
-    for path in networks_of(args.paths, args.every):
-        start = time.perf_counter()
-        score = dev_score(path, env_id, args.samples)
-        mean_x = rank_key(score)[1]
-        cells = "  ".join(f"{kind} {score[kind]['r']:.0f}/{score[kind]['x']:.0f}" for kind in score)
-        print(f"{path}: {cells}  (mean x {mean_x:.1f}; {time.perf_counter() - start:.0f} s)")
-        scores.append({"network": str(path), "score": score, "mean_x": mean_x})
-    best = max(scores, key=lambda s: rank_key(s["score"]))
-    print(f"best on the dev split: {best['network']} (mean x {best['mean_x']:.1f})")
     output = args.output
     if output is None:
         first = args.paths[0]
         output = (first if first.is_dir() else first.parent) / "dev_scores.json"
+    known = {}
+    if output.is_file():
+        previous = json.loads(output.read_text())
+        if previous.get("samples_per_kind") == args.samples and previous.get("env_id") == env_id:
+            known = {s.get("sha256"): s["score"] for s in previous["scores"]}
+    scores = []
+    for path in networks_of(args.paths, args.every):
+        start = time.perf_counter()
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        score = known[digest] if digest in known else dev_score(path, env_id, args.samples)
+        mean_x = rank_key(score)[1]
+        cells = "  ".join(f"{kind} {score[kind]['r']:.0f}/{score[kind]['x']:.0f}" for kind in score)
+        print(f"{path}: {cells}  (mean x {mean_x:.1f}; {time.perf_counter() - start:.0f} s)")
+        scores.append({"network": str(path), "sha256": digest, "score": score, "mean_x": mean_x})
+    best = max(scores, key=lambda s: rank_key(s["score"]))
+    print(f"best on the dev split: {best['network']} (mean x {best['mean_x']:.1f})")
     output.write_text(
         json.dumps(
             {

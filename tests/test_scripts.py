@@ -302,6 +302,10 @@ def test_select_checkpoint_scores_on_the_dev_split(ppo_quick_run, tmp_path, caps
     assert record["split"] == "dev" and record["best"] in [s["network"] for s in record["scores"]]
     assert set(record["scores"][0]["score"]) == {"nominal", "IC", "ZOH", "OD", "EX"}
     assert "best on the dev split" in capsys.readouterr().out
+    # Scored again into the same file: nothing is flown again (the scores are reused as they are).
+    select.dev_score = None  # would fail if called
+    select.main([str(run), "--env", "psyche", "--samples", "1", "--output", str(output)])
+    assert json.loads(output.read_text())["scores"] == record["scores"]
 
 
 def test_ppo_torchrl_quick_reports_a_return_or_no_episode(tmp_path, capsys):
