@@ -190,9 +190,7 @@ def test_switching_target_makes_a_throttle_law_switching_on_the_fitted_zero_set(
             direction = np.tile([0.0, 0.0, 1.0], (len(x), 1))
             throttle = (s < 0).astype(float)
             self.states = torch.from_numpy(x).float()
-            self.targets = torch.from_numpy(
-                np.column_stack([throttle, direction, s])
-            ).float()
+            self.targets = torch.from_numpy(np.column_stack([throttle, direction, s])).float()
 
         def __len__(self) -> int:
             return len(self.states)
