@@ -112,7 +112,12 @@ class GCNetActorCriticPolicy(ActorCriticPolicy):
 class Checkpoints(BaseCallback):
     """Every ``every`` updates, write the actor (``checkpoints/update_NNNNN.npz``) and the curve so
     far, so that a long run is usable (and its curve readable) before it ends; stop the run once
-    ``max_wall_s`` seconds have passed."""
+    ``max_wall_s`` seconds have passed.
+
+    Checkpoint N is written when rollout N ends, before SB3 trains on it: it is the actor that
+    flew rollout N (the curve's point N), trained by the N - 1 updates before it, and its card's
+    ``samples_seen`` counts the N rollouts. A run of ``--updates N - 1`` ends on the same actor.
+    """
 
     def __init__(self, out: Path, card, sync, every: int, max_wall_s: float | None):
         super().__init__()
