@@ -30,7 +30,9 @@ paper's grid (0.05, 0.1, 0.2: arcs of 5-22 s on Psyche) the terminal penalty is 
 Psyche's nominal episode, a landing 1132 m and 53.3 m/s from the target (not converged) returns
 -352.8, above the shipped BC network's converged, near-optimal 1471 m and 20.4 m/s (-496.5), and
 PPO trained on it settles at 28-53 m/s. Adding 0.5 and 1 (an arc as long as the engine needs to
-accrue c_v: 110 s) makes the velocity error count: the same two episodes return -233.5 and -111.6.
+accrue c_v: 110 s) makes the velocity error count: the same two episodes return -233.5 and -111.6,
+but position becomes cheap (three seeds drifted to 1.4-4.6 km). A single alpha of 0.5 (55 s)
+penalises both: all three seeds passed through converged phases (docs/benchmarks.md, session 7).
 The evaluation does not use the reward, so the protocol's figures are comparable either way.
 
 Writes ``gcnet.npz`` (the trained network, for ``spacegc-envs evaluate --policy gcnet:PATH``) and
@@ -40,6 +42,7 @@ the SB3 model to ``--out`` (default under ``./runs``, which git ignores).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import shlex
@@ -129,14 +132,13 @@ class Checkpoints(BaseCallback):
     def _on_rollout_end(self) -> None:
         update = len(self.sync.curve)
         if self.every > 0 and update % self.every == 0:
-            self.card.write(
-                self.out / "checkpoints" / f"update_{update:05d}.npz",
+            self.card.write_checkpoint(
+                self.out,
                 self.model.policy.actor_parameters(),
                 self.model.num_timesteps,
                 self.sync.curve,
                 time.perf_counter() - self._start,
             )
-            (self.out / "curve.json").write_text(json.dumps(self.sync.curve, indent=1) + "\n")
 
     def _on_step(self) -> bool:
         # False ends SB3's learn() (the rollout under way is dropped, not trained on).
@@ -276,12 +278,17 @@ class PolicyCard:
         args,
         argv,
         network: GCNet,
-        started_from: dict | None,
+        start_parameters: np.ndarray | None,
         script: str = "baselines/ppo_sb3.py",
         algorithm: str = "stable-baselines3 PPO",
     ) -> None:
-        self.args, self.network, self.started_from = args, network, started_from
-        self.algorithm = algorithm
+        """``start_parameters``: the warm start's weights (``args.init``'s), None from scratch."""
+        self.args, self.network, self.algorithm = args, network, algorithm
+        self.started_from = (
+            None
+            if start_parameters is None
+            else {"init": args.init, "parameters_sha256": parameters_digest(start_parameters)}
+        )
         self.command = shlex.join(["python", script, *argv])
         self.git = bc.git_commit((script, "baselines/ppo_sb3.py", "spacegc_envs/integrations"))
 
@@ -335,6 +342,15 @@ class PolicyCard:
         card_path.write_text(json.dumps(card, indent=1) + "\n")
         return card
 
+    def write_checkpoint(
+        self, out: Path, flat: np.ndarray, samples_seen: int, curve: list[dict], wall_s: float
+    ) -> None:
+        """``out/checkpoints/update_NNNNN.{npz,json}`` (N = the curve's length) and the curve so
+        far (``out/curve.json``)."""
+        name = f"update_{len(curve):05d}.npz"
+        self.write(out / "checkpoints" / name, flat, samples_seen, curve, wall_s)
+        (out / "curve.json").write_text(json.dumps(curve, indent=1) + "\n")
+
 
 def load_actor(init: str | None, env_id: str, n_inputs: int, n_outputs: int):
     """``(GCNet, flat parameters)`` of ``--init``, or None (train from scratch)."""
@@ -358,8 +374,7 @@ def load_actor(init: str | None, env_id: str, n_inputs: int, n_outputs: int):
 
 
 def parameters_digest(flat: np.ndarray) -> str:
-    import hashlib
-
+    """sha256 of a flat parameter vector as float64 (a warm start's, in the card)."""
     return hashlib.sha256(np.ascontiguousarray(flat, dtype=np.float64).tobytes()).hexdigest()
 
 
@@ -401,8 +416,8 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="ALPHA",
         help="the training environments' Lambert arc durations, as fractions of the time the "
-        "engine needs to accrue c_v (default: the scenario's, the paper's 0.05 0.1 0.2); the "
-        "Psyche recipe adds 0.5 1 (see the module doc)",
+        "engine needs to accrue c_v (default: the scenario's, the paper's 0.05 0.1 0.2); on "
+        "Psyche 0.5 alone made every seed converge for a while (see the module doc)",
     )
     parser.add_argument(
         "--checkpoint-every",
@@ -571,10 +586,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.critic_warmup > 0:
         callbacks.append(CriticWarmup(args.critic_warmup))
     args.out.mkdir(parents=True, exist_ok=True)
-    started_from = None
-    if actor is not None:
-        started_from = {"init": args.init, "parameters_sha256": parameters_digest(actor[1])}
-    card = PolicyCard(args, sys.argv[1:] if argv is None else argv, network, started_from)
+    card = PolicyCard(
+        args, sys.argv[1:] if argv is None else argv, network, None if actor is None else actor[1]
+    )
     checkpoints = Checkpoints(args.out, card, sync, args.checkpoint_every, args.max_wall_s)
     callbacks.append(checkpoints)
     model.learn(total_timesteps=updates * n_steps * args.n_envs, callback=CallbackList(callbacks))

@@ -36,7 +36,8 @@ start from the case's IC preset, as the paper's RL does.
 Writes ``gcnet.npz`` with its model card ``card.json`` (method "ppo"), ``curve.json`` (the format
 of ``baselines/ppo_sb3.py``'s, for ``baselines/learning_curves.py``) and, with
 ``--checkpoint-every``, ``checkpoints/update_NNNNN.{npz,json}``, to ``--out`` (default under
-``./runs``, which git ignores).
+``./runs``, which git ignores). Checkpoint N is written after the update on batch N (SB3's is
+written before the update on rollout N: it is the actor that flew that rollout).
 """
 
 from __future__ import annotations
@@ -70,7 +71,6 @@ from ppo_sb3 import (
     curve_line,
     curve_point,
     load_actor,
-    parameters_digest,
     reward_options,
 )
 
@@ -315,14 +315,7 @@ def train(args, network: GCNet, flat, card: PolicyCard | None = None, log=print)
             log(curve_line(curve[-1]))
         if card is not None and args.checkpoint_every > 0:
             if len(curve) % args.checkpoint_every == 0:
-                card.write(
-                    args.out / "checkpoints" / f"update_{len(curve):05d}.npz",
-                    flat_parameters(mean_network),
-                    samples,
-                    curve,
-                    wall,
-                )
-                (args.out / "curve.json").write_text(json.dumps(curve, indent=1) + "\n")
+                card.write_checkpoint(args.out, flat_parameters(mean_network), samples, curve, wall)
         if args.max_wall_s is not None and wall > args.max_wall_s:
             break
     seconds = time.perf_counter() - start
@@ -361,9 +354,7 @@ def main(argv: list[str] | None = None) -> None:
         args,
         sys.argv[1:] if argv is None else argv,
         network,
-        None
-        if actor is None
-        else {"init": args.init, "parameters_sha256": parameters_digest(flat)},
+        flat,
         script="baselines/ppo_torchrl.py",
         algorithm="TorchRL PPO",
     )

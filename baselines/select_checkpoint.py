@@ -17,7 +17,6 @@ scored while it trains and again when it ends.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 import time
@@ -28,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from dagger import dev_score
 
 from spacegc_envs.evaluation.protocol import CURRENT_PROTOCOL
+from spacegc_envs.policies import sha256
 from spacegc_envs.scenarios import ENV_IDS, resolve_scenario_name
 
 
@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> None:
     scores = []
     for path in networks_of(args.paths, args.every):
         start = time.perf_counter()
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        digest = sha256(path)
         score = known[digest] if digest in known else dev_score(path, env_id, args.samples)
         mean_x = rank_key(score)[1]
         cells = "  ".join(f"{kind} {score[kind]['r']:.0f}/{score[kind]['x']:.0f}" for kind in score)
