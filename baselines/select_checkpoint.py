@@ -9,7 +9,9 @@ A run directory means its ``checkpoints/update_*.npz`` (``baselines/ppo_sb3.py
 (the last one always). The score of a network is, on the dev split (``--samples`` episodes per
 kind), the mean over the uncertainty kinds of the share converged in full state, then in
 position (ties); a network whose nominal episode does not converge ranks below every one whose
-does. Writes ``dev_scores.json`` beside the first run (or ``--output``); a network already
+does. ``--converged-nominal-only`` skips the checkpoints whose card (written in training, from
+the nominal episode flown inside the dynamics) says that episode did not converge: they would rank
+below any that did, and a landing's dev split costs minutes per network. Writes ``dev_scores.json`` beside the first run (or ``--output``); a network already
 scored there (same file contents, same samples per kind) is not flown again, so a run can be
 scored while it trains and again when it ends.
 """
@@ -29,6 +31,17 @@ from dagger import dev_score
 from spacegc_envs.evaluation.protocol import CURRENT_PROTOCOL
 from spacegc_envs.policies import sha256
 from spacegc_envs.scenarios import ENV_IDS, resolve_scenario_name
+
+
+def nominal_converged(network: Path) -> bool | None:
+    """What the network's card (``update_N.json`` or ``card.json`` beside it) says of its nominal
+    episode; ``None`` when it has no card."""
+    card = network.with_suffix(".json")
+    if not card.is_file():
+        card = network.parent / "card.json"
+    if not card.is_file():
+        return None
+    return bool(json.loads(card.read_text())["nominal"]["converged"])
 
 
 def networks_of(paths: list[Path], every: int) -> list[Path]:
@@ -62,6 +75,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--env", required=True, help="scenario name or environment id")
     parser.add_argument("--samples", type=int, default=30, help="dev episodes per kind")
     parser.add_argument("--every", type=int, default=1, help="score every k-th checkpoint")
+    parser.add_argument(
+        "--converged-nominal-only",
+        action="store_true",
+        help="skip networks whose card says their nominal episode did not converge",
+    )
     parser.add_argument("--output", type=Path, default=None)
     args = parser.parse_args(argv)
     env_id = ENV_IDS[resolve_scenario_name(args.env)]
@@ -74,8 +92,13 @@ def main(argv: list[str] | None = None) -> None:
         previous = json.loads(output.read_text())
         if previous.get("samples_per_kind") == args.samples and previous.get("env_id") == env_id:
             known = {s.get("sha256"): s["score"] for s in previous["scores"]}
+    networks = networks_of(args.paths, args.every)
+    if args.converged_nominal_only:
+        networks = [n for n in networks if nominal_converged(n) is not False]
+        if not networks:
+            raise SystemExit("no network's nominal episode converged (their cards say)")
     scores = []
-    for path in networks_of(args.paths, args.every):
+    for path in networks:
         start = time.perf_counter()
         digest = sha256(path)
         score = known[digest] if digest in known else dev_score(path, env_id, args.samples)

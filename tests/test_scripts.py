@@ -306,6 +306,10 @@ def test_select_checkpoint_scores_on_the_dev_split(ppo_quick_run, tmp_path, caps
     select.dev_score = None  # would fail if called
     select.main([str(run), "--env", "psyche", "--samples", "1", "--output", str(output)])
     assert json.loads(output.read_text())["scores"] == record["scores"]
+    # The quick run's nominal episodes do not converge (their cards say so): nothing to score.
+    assert not any(select.nominal_converged(run / "checkpoints" / n) for n in scored[:1])
+    with pytest.raises(SystemExit, match="no network's nominal episode converged"):
+        select.main([str(run), "--env", "psyche", "--converged-nominal-only"])
 
 
 def test_ppo_torchrl_quick_reports_a_return_or_no_episode(tmp_path, capsys):
