@@ -420,6 +420,13 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
         "Psyche 0.5 alone made every seed converge for a while (see the module doc)",
     )
     parser.add_argument(
+        "--integrator-tolerance",
+        type=float,
+        default=None,
+        help="the training environments' Taylor tolerance (default: the integrated mode's "
+        "1e-12); evaluation keeps the environment's default",
+    )
+    parser.add_argument(
         "--checkpoint-every",
         type=int,
         default=0,
@@ -430,11 +437,15 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def reward_options(args) -> dict:
-    """The scenario options of the training environments' reward (none: the paper's)."""
-    if args.lambert_alpha_grid is None:
-        return {}
-    return {"lambert_alpha_grid": tuple(args.lambert_alpha_grid)}
+def training_env_options(args) -> dict:
+    """The training environments' options beyond the defaults: the reward's arc grid (none: the
+    paper's) and the integrator tolerance."""
+    options = {}
+    if args.lambert_alpha_grid is not None:
+        options["lambert_alpha_grid"] = tuple(args.lambert_alpha_grid)
+    if args.integrator_tolerance is not None:
+        options["integrator_tolerance"] = args.integrator_tolerance
+    return options
 
 
 def selection_summary(dev_scores: Path) -> dict:
@@ -539,7 +550,7 @@ def main(argv: list[str] | None = None) -> None:
         wrappers.append(get_preset(scenario_name_of_env_id(args.env), "IC").wrap)
     if n_plus_d:
         wrappers.append(RedistributionRecorder)
-    env_kwargs = {"control_mode": "integrated", "network": network, **reward_options(args)}
+    env_kwargs = {"control_mode": "integrated", "network": network, **training_env_options(args)}
     if args.vec_env == "batched":
         env = batched_sb3_vec_env(
             args.env, n_envs=args.n_envs, seed=args.seed, lane_wrappers=wrappers, **env_kwargs

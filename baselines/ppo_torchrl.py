@@ -71,7 +71,7 @@ from ppo_sb3 import (
     curve_line,
     curve_point,
     load_actor,
-    reward_options,
+    training_env_options,
 )
 
 import spacegc_envs  # noqa: F401  (registration)
@@ -241,7 +241,7 @@ def train(args, network: GCNet, flat, card: PolicyCard | None = None, log=print)
         args.seed,
         args.initial_conditions,
         args.gamma,
-        reward_options(args),
+        training_env_options(args),
     )
     scenario = vector.envs[0].unwrapped.scenario
     n_actions = env.action_spec.shape[-1]

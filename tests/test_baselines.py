@@ -199,17 +199,20 @@ def test_sb3_warm_start_from_the_shipped_bc_network_flies_it_until_the_critic_wa
         baseline.load_actor("bc", "SpaceGC/Psyche-v0", 6, 3)
 
 
-def test_the_lambert_alpha_grid_option_reaches_every_training_lane():
+def test_the_arc_grid_and_tolerance_options_reach_every_training_lane():
     from spacegc_envs.integrations.sb3_vec_env import batched_sb3_vec_env
 
     baseline = load_baseline()
     parser = __import__("argparse").ArgumentParser()
     baseline.add_recipe_arguments(parser)
-    assert baseline.reward_options(parser.parse_args([])) == {}
-    options = baseline.reward_options(parser.parse_args(["--lambert-alpha-grid", "0.5", "1"]))
-    assert options == {"lambert_alpha_grid": (0.5, 1.0)}
+    assert baseline.training_env_options(parser.parse_args([])) == {}
+    options = baseline.training_env_options(
+        parser.parse_args(["--lambert-alpha-grid", "0.5", "1", "--integrator-tolerance", "1e-10"])
+    )
+    assert options == {"lambert_alpha_grid": (0.5, 1.0), "integrator_tolerance": 1e-10}
     env = batched_sb3_vec_env("SpaceGC/Psyche-v0", n_envs=2, seed=0, **options)
     grids = {lane.unwrapped.scenario.lambert_alpha_grid for lane in env.vector.envs}
     assert grids == {(0.5, 1.0)}
+    assert {lane.unwrapped._integrator_tolerance for lane in env.vector.envs} == {1e-10}
     with pytest.raises(ValueError, match="lambert_alpha_grid"):
         batched_sb3_vec_env("SpaceGC/Psyche-v0", n_envs=1, lambert_alpha_grid=(0.0,))
