@@ -420,6 +420,14 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
         "Psyche 0.5 alone made every seed converge for a while (see the module doc)",
     )
     parser.add_argument(
+        "--reward-velocity-fraction",
+        type=float,
+        default=None,
+        metavar="F",
+        help="time objective: penalise velocity errors above F c_v at the event (default 1, the "
+        "paper's reward; below 1 the reward asks for a margin inside the protocol's box)",
+    )
+    parser.add_argument(
         "--integrator-tolerance",
         type=float,
         default=None,
@@ -438,11 +446,13 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def training_env_options(args) -> dict:
-    """The training environments' options beyond the defaults: the reward's arc grid (none: the
-    paper's) and the integrator tolerance."""
+    """The training environments' options beyond the defaults: the reward's arc grid and
+    velocity fraction (none: the paper's reward) and the integrator tolerance."""
     options = {}
     if args.lambert_alpha_grid is not None:
         options["lambert_alpha_grid"] = tuple(args.lambert_alpha_grid)
+    if args.reward_velocity_fraction is not None:
+        options["reward_velocity_fraction"] = args.reward_velocity_fraction
     if args.integrator_tolerance is not None:
         options["integrator_tolerance"] = args.integrator_tolerance
     return options

@@ -46,6 +46,20 @@ def time_optimal_terminal_reward(
     )
 
 
+def scenario_time_optimal_terminal_reward(
+    scenario: Scenario, position_error_m: float, velocity_error_m_s: float
+) -> float:
+    """r_x of the time objective with the scenario's radii: c_v scaled by
+    ``Scenario.reward_velocity_fraction`` (1, the paper's reward, unless a training recipe asks
+    for a margin)."""
+    return time_optimal_terminal_reward(
+        position_error_m,
+        velocity_error_m_s,
+        scenario.convergence_position_m,
+        scenario.convergence_velocity_m_s * scenario.reward_velocity_fraction,
+    )
+
+
 def lambert_penalty(
     dv_m_s: float, mass_kg: float, thrust_newton: float, duration_s: float
 ) -> float:

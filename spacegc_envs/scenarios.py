@@ -105,6 +105,10 @@ class Scenario:
     episode_step_limit: int | None = None
     # Lambert-arc terminal reward: dt_L = alpha * c_v * m / T_max for each alpha in the grid.
     lambert_alpha_grid: tuple[float, ...] = field(default=(0.05, 0.1, 0.2))
+    # Time-objective terminal reward: velocity errors are penalised above this fraction of
+    # convergence_velocity_m_s (1: the paper's reward). Below 1 the reward asks for a margin
+    # inside the convergence box, which the protocol still scores at the full radius.
+    reward_velocity_fraction: float = 1.0
 
     def __post_init__(self) -> None:
         # Vectors given as lists or arrays become tuples of floats: the record stays immutable
@@ -248,6 +252,16 @@ def _validate(s: Scenario) -> None:
         raise ValueError(
             f"scenario {s.name!r}: lambert_alpha_grid must be non-empty values in (0, 1], "
             f"got {s.lambert_alpha_grid!r}"
+        )
+    fraction = s.reward_velocity_fraction
+    if not (isinstance(fraction, (int, float)) and 0 < fraction <= 1):
+        raise ValueError(
+            f"scenario {s.name!r}: reward_velocity_fraction must be in (0, 1], got {fraction!r}"
+        )
+    if s.objective != "time" and fraction != 1:
+        raise ValueError(
+            f"scenario {s.name!r}: reward_velocity_fraction applies to the time objective only "
+            f"(this scenario's is {s.objective!r}); got {fraction!r}"
         )
     if isinstance(s.event, SphereEvent):
         if not (s.event.radius_m > 0 and math.isfinite(s.event.radius_m)):

@@ -216,3 +216,8 @@ def test_the_arc_grid_and_tolerance_options_reach_every_training_lane():
     assert {lane.unwrapped._integrator_tolerance for lane in env.vector.envs} == {1e-10}
     with pytest.raises(ValueError, match="lambert_alpha_grid"):
         batched_sb3_vec_env("SpaceGC/Psyche-v0", n_envs=1, lambert_alpha_grid=(0.0,))
+    options = baseline.training_env_options(
+        parser.parse_args(["--reward-velocity-fraction", "0.9"])
+    )
+    env = batched_sb3_vec_env("SpaceGC/GTOC11-v0", n_envs=2, seed=0, **options)
+    assert {lane.unwrapped.scenario.reward_velocity_fraction for lane in env.vector.envs} == {0.9}

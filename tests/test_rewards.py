@@ -8,8 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from spacegc_envs.rewards import fuel_optimal_terminal_reward, time_optimal_terminal_reward
-from spacegc_envs.scenarios import EARTH_MARS, PSYCHE
+from spacegc_envs.rewards import (
+    fuel_optimal_terminal_reward,
+    scenario_time_optimal_terminal_reward,
+    time_optimal_terminal_reward,
+)
+from spacegc_envs.scenarios import EARTH_MARS, GTOC11, PSYCHE
 from spacegc_envs.targets import FixedTarget, KeplerTarget
 
 lamberthub = pytest.importorskip("lamberthub")
@@ -27,6 +31,28 @@ lamberthub = pytest.importorskip("lamberthub")
 )
 def test_time_optimal_terminal_reward(e_r, e_v, expected):
     assert time_optimal_terminal_reward(e_r, e_v, 1.0, 1.0) == pytest.approx(expected, abs=1e-15)
+
+
+def test_the_reward_velocity_fraction_penalises_inside_the_convergence_box():
+    c_r, c_v = GTOC11.convergence_position_m, GTOC11.convergence_velocity_m_s
+    e_v = 0.85 * c_v  # converged for the protocol
+    assert scenario_time_optimal_terminal_reward(GTOC11, c_r, e_v) == 0.0  # the paper's reward
+    margin = GTOC11.replace(reward_velocity_fraction=0.8)
+    assert scenario_time_optimal_terminal_reward(margin, c_r, e_v) == pytest.approx(
+        -math.log(0.85 / 0.8), rel=1e-14
+    )
+    assert scenario_time_optimal_terminal_reward(margin, c_r, 0.75 * c_v) == 0.0
+
+
+@pytest.mark.parametrize("fraction", [0.0, 1.5, float("nan")])
+def test_a_reward_velocity_fraction_outside_0_1_is_refused(fraction):
+    with pytest.raises(ValueError, match="reward_velocity_fraction must be in"):
+        GTOC11.replace(reward_velocity_fraction=fraction)
+
+
+def test_the_reward_velocity_fraction_is_refused_for_the_mass_objective():
+    with pytest.raises(ValueError, match="time objective only"):
+        PSYCHE.replace(reward_velocity_fraction=0.9)
 
 
 def reference_penalty(dv, mass, thrust, duration):
@@ -158,3 +184,30 @@ def test_the_terminal_reward_takes_the_cheaper_sense_of_motion():
     assert dearer[1] + dearer[2] > 5 * (cheaper[1] + cheaper[2])  # the geometry of the report
     assert sum(info["lambert_delta_v_m_s"]) == pytest.approx(cheaper[1] + cheaper[2], rel=1e-8)
     assert info["terminal_reward"] >= cheaper[0] - 1e-6 * abs(cheaper[0])
+
+
+def test_an_environment_made_with_a_reward_velocity_fraction_pays_it_at_the_event():
+    """The shipped GTOC11 network reaches the event converged at about 415 m/s (c_v 500): no
+    terminal penalty with the paper's reward, -log(e_v / 400) with a fraction of 0.8."""
+    import gymnasium as gym
+
+    import spacegc_envs  # noqa: F401  (registration)
+
+    terminal = {}
+    for fraction in (1.0, 0.8):
+        env = gym.make(
+            "SpaceGC/GTOC11-v0",
+            control_mode="integrated",
+            network="bc",
+            reward_velocity_fraction=fraction,
+        )
+        env.reset(seed=0)
+        while True:
+            *_, terminated, truncated, info = env.step(env.unwrapped.network_action())
+            if terminated or truncated:
+                break
+        assert info["converged"] and 400.0 < info["velocity_error_m_s"] < 500.0
+        terminal[fraction] = (info["terminal_reward"], info["velocity_error_m_s"])
+    assert terminal[1.0][0] == 0.0
+    reward, e_v = terminal[0.8]
+    assert reward == pytest.approx(-math.log(e_v / 400.0), rel=1e-12)

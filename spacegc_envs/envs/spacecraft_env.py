@@ -23,7 +23,7 @@ from spacegc_envs.dynamics import NonDimensionalConstants, make_integrator
 from spacegc_envs.envs.control_modes import IntegratedPolicy, make_control_mode
 from spacegc_envs.envs.events import STAGE_SWITCH_PREFIX, build_terminal_events
 from spacegc_envs.gcnet import GCNet
-from spacegc_envs.rewards import fuel_optimal_terminal_reward, time_optimal_terminal_reward
+from spacegc_envs.rewards import fuel_optimal_terminal_reward, scenario_time_optimal_terminal_reward
 from spacegc_envs.scenarios import Scenario, get_scenario
 from spacegc_envs.targets import scenario_target
 
@@ -498,9 +498,7 @@ class SpacecraftGuidanceEnv(gym.Env):
             info["lambert_delta_v_m_s"] = (lambert.delta_v_1_m_s, lambert.delta_v_2_m_s)
             info["lambert_arc_duration_s"] = lambert.arc_duration_s
         else:
-            info["terminal_reward"] = time_optimal_terminal_reward(
-                e_r, e_v, s.convergence_position_m, s.convergence_velocity_m_s
-            )
+            info["terminal_reward"] = scenario_time_optimal_terminal_reward(s, e_r, e_v)
         return info
 
     def _initial_state_from(self, options: dict[str, Any]) -> np.ndarray:

@@ -18,7 +18,7 @@ import numpy as np
 
 from spacegc_envs.envs.spacecraft_env import SPHERE_EVENT_SLACK
 from spacegc_envs.expert.solutions import load_solution, propagate_solution
-from spacegc_envs.rewards import fuel_optimal_terminal_reward, time_optimal_terminal_reward
+from spacegc_envs.rewards import fuel_optimal_terminal_reward, scenario_time_optimal_terminal_reward
 from spacegc_envs.scenarios import SphereEvent
 
 REFERENCE_POLICIES = {
@@ -93,9 +93,7 @@ def reference_episode(env_id: str, at_event: bool) -> dict[str, Any]:
         ).reward_m_s
     else:
         step_rewards = -t * units.time_s / scenario.objective_time_scale_s
-        terminal = time_optimal_terminal_reward(
-            e_r_m, e_v_m_s, scenario.convergence_position_m, scenario.convergence_velocity_m_s
-        )
+        terminal = scenario_time_optimal_terminal_reward(scenario, e_r_m, e_v_m_s)
     converged_position = e_r_m <= scenario.convergence_position_m * (1.0 + SPHERE_EVENT_SLACK)
     return {
         "kind": "nominal",

@@ -64,7 +64,7 @@ from pathlib import Path
 import numpy as np
 
 from spacegc_envs.expert.bgoe import read_manifest
-from spacegc_envs.rewards import fuel_optimal_terminal_reward, time_optimal_terminal_reward
+from spacegc_envs.rewards import fuel_optimal_terminal_reward, scenario_time_optimal_terminal_reward
 from spacegc_envs.scenarios import ENV_IDS, SphereEvent
 from spacegc_envs.targets import scenario_target
 
@@ -187,11 +187,8 @@ class _EnvironmentRules:
             return fuel_optimal_terminal_reward(
                 s, self.target, t, state[:3], state[3:6], info["mass_kg"]
             ).reward_m_s
-        return time_optimal_terminal_reward(
-            info["position_error_m"],
-            info["velocity_error_m_s"],
-            s.convergence_position_m,
-            s.convergence_velocity_m_s,
+        return scenario_time_optimal_terminal_reward(
+            s, info["position_error_m"], info["velocity_error_m_s"]
         )
 
     def reset_options(self, initial_state: np.ndarray) -> dict[str, list[float]]:

@@ -35,7 +35,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from spacegc_envs.rewards import fuel_optimal_terminal_reward, time_optimal_terminal_reward
+from spacegc_envs.rewards import fuel_optimal_terminal_reward, scenario_time_optimal_terminal_reward
 from spacegc_envs.targets import make_target
 from spacegc_envs.wrappers._common import SplitStepWrapper, scenario_of
 
@@ -142,9 +142,7 @@ class RedistributionRecorder(SplitStepWrapper):
         e_r = float(np.linalg.norm(state[:3] - target_r)) * u.length_m
         e_v = float(np.linalg.norm(state[3:6] - target_v)) * u.velocity_m_s
         if s.objective == "time":
-            r_x = time_optimal_terminal_reward(
-                e_r, e_v, s.convergence_position_m, s.convergence_velocity_m_s
-            )
+            r_x = scenario_time_optimal_terminal_reward(s, e_r, e_v)
         else:
             r_x = fuel_optimal_terminal_reward(
                 s, self._target, t, state[:3].copy(), state[3:6].copy(), state[6] * u.mass_kg
