@@ -35,8 +35,23 @@ but position becomes cheap (three seeds drifted to 1.4-4.6 km). A single alpha o
 penalises both: all three seeds passed through converged phases (docs/benchmarks.md, session 7).
 The evaluation does not use the reward, so the protocol's figures are comparable either way.
 
-Writes ``gcnet.npz`` (the trained network, for ``spacegc-envs evaluate --policy gcnet:PATH``) and
-the SB3 model to ``--out`` (default under ``./runs``, which git ignores).
+``--reward-velocity-fraction F`` (time objective: GTOC11) penalises velocity errors at the event
+above F c_v instead of c_v (``Scenario.reward_velocity_fraction``). The paper's reward is zero
+anywhere inside the convergence box, so nothing keeps a policy away from its edge, and a
+fine-tune from BC drifts there (GTOC11's e_v at the event creeps towards c_v = 500 m/s, where the
+exploration noise makes episodes fail); F < 1 asks for a margin. ``--integrator-tolerance``
+sets the training environments' Taylor tolerance (the protocol evaluates at the default).
+
+Writes ``gcnet.npz`` (the trained network, for ``spacegc-envs evaluate --policy gcnet:PATH``),
+the SB3 model and the reward scaler's statistics to ``--out`` (default under ``./runs``, which git
+ignores). ``--resume DIR --updates N`` goes on with a run that ended (its updates, its wall-time
+limit): the model (weights, log std, Adam's state), the reward scaler, the curve and the recipe
+come from ``DIR`` (the recipe from its ``card.json``: options given beside ``--resume`` other than
+``--updates``, ``--max-wall-s``, ``--checkpoint-every`` and ``--timings`` are refused), update
+numbers and checkpoints go on from where it stopped, and the card records each leg. A resumed
+run is not the run that would have gone on uninterrupted (the environments and SB3 are re-seeded
+with ``seed + updates so far``, and the rollout under way when a wall-time limit struck is lost),
+but the same resume command gives the same result.
 """
 
 from __future__ import annotations
@@ -122,10 +137,20 @@ class Checkpoints(BaseCallback):
     ``samples_seen`` counts the N rollouts. A run of ``--updates N - 1`` ends on the same actor.
     """
 
-    def __init__(self, out: Path, card, sync, every: int, max_wall_s: float | None):
+    def __init__(
+        self,
+        out: Path,
+        card,
+        sync,
+        every: int,
+        max_wall_s: float | None,
+        wall_before: float = 0.0,
+    ):
+        """``max_wall_s`` limits this leg; ``wall_before``: a resumed run's earlier legs' wall
+        time, which the cards count."""
         super().__init__()
         self.out, self.card, self.sync = out, card, sync
-        self.every, self.max_wall_s = every, max_wall_s
+        self.every, self.max_wall_s, self.wall_before = every, max_wall_s, wall_before
         self._start = time.perf_counter()
         self.stopped_by_wall_time = False
 
@@ -137,7 +162,7 @@ class Checkpoints(BaseCallback):
                 self.model.policy.actor_parameters(),
                 self.model.num_timesteps,
                 self.sync.curve,
-                time.perf_counter() - self._start,
+                self.wall_before + time.perf_counter() - self._start,
             )
 
     def _on_step(self) -> bool:
@@ -187,10 +212,11 @@ class CriticWarmup(BaseCallback):
     """Hold the actor (and its log std) fixed for the first ``updates`` updates, so that a
     warm-started actor is not moved by advantages from a critic that has learnt nothing yet."""
 
-    def __init__(self, updates: int) -> None:
+    def __init__(self, updates: int, done: int = 0) -> None:
+        """``done``: updates a resumed run has already made."""
         super().__init__()
         self.updates = updates
-        self.rollouts = 0
+        self.rollouts = done
 
     def _on_rollout_start(self) -> None:
         policy = self.model.policy
@@ -214,12 +240,13 @@ class SyncNetworkIntoEnvs(BaseCallback):
     episodes (as SB3 logs it) and the share of the rollout's finished episodes that converged
     (within both radii), printed as it goes when ``log`` is given."""
 
-    def __init__(self, log=None) -> None:
+    def __init__(self, log=None, curve: list[dict] | None = None) -> None:
+        """``curve``: a resumed run's curve so far (its updates and wall time go on from it)."""
         super().__init__()
-        self.curve: list[dict] = []
+        self.curve: list[dict] = list(curve or [])
         self.log = log
         self._finished = self._converged = 0
-        self._start = time.perf_counter()
+        self._start = time.perf_counter() - (self.curve[-1]["wall_s"] if self.curve else 0.0)
 
     def _on_rollout_start(self) -> None:
         self.training_env.env_method("set_network_parameters", self.model.policy.actor_parameters())
@@ -291,6 +318,10 @@ class PolicyCard:
         )
         self.command = shlex.join(["python", script, *argv])
         self.git = bc.git_commit((script, "baselines/ppo_sb3.py", "spacegc_envs/integrations"))
+        # A resumed run's earlier legs (command, commit, updates, samples), oldest first, and
+        # where this leg's reward scaler (VecNormalize's running statistics) came from.
+        self.earlier_legs: list[dict] = []
+        self.reward_scaler = "new"
 
     def write(
         self,
@@ -327,6 +358,8 @@ class PolicyCard:
             "recipe": recipe,
             "seeds": {"training": args.seed},
             "started_from": self.started_from,
+            "earlier_legs": self.earlier_legs,
+            "reward_scaler": self.reward_scaler,
             "training": {
                 "algorithm": self.algorithm,
                 "updates": len(curve),
@@ -387,6 +420,45 @@ def compose(wrappers):
         return env
 
     return wrap
+
+
+VEC_NORMALIZE_FILE = "vec_normalize.pkl"
+# What a resumed run's command line may set; everything else is the run's own recipe.
+CONTINUATION_OPTIONS = ("updates", "max_wall_s", "checkpoint_every", "timings", "resume")
+
+
+def resume_recipe(args, parser: argparse.ArgumentParser) -> dict:
+    """Set ``args`` to the recipe of the run in ``args.resume`` (its card.json) and return what
+    goes on from it: ``curve`` (its learning curve) and ``legs`` (its legs so far, for the card)."""
+    run = args.resume
+    missing = [n for n in ("card.json", "curve.json", "ppo_model.zip") if not (run / n).is_file()]
+    if missing:
+        raise SystemExit(f"--resume {run}: no {', '.join(missing)} (a run that ended writes them)")
+    defaults = vars(parser.parse_args([]))
+    given = sorted(
+        "--" + name.replace("_", "-")
+        for name, value in vars(args).items()
+        if name not in CONTINUATION_OPTIONS and value != defaults[name]
+    )
+    if given:
+        raise SystemExit(
+            f"--resume {run} takes the recipe from its card.json; do not give {', '.join(given)}"
+        )
+    card = json.loads((run / "card.json").read_text())
+    for name, value in card["recipe"].items():
+        if name not in CONTINUATION_OPTIONS:
+            setattr(args, name, value)
+    args.out = run
+    leg = {
+        "command": card["command"],
+        "git": card["git"],
+        "updates": card["training"]["updates"],
+        "samples_seen": card["training"]["samples_seen"],
+        "training_wall_s": card["training"]["training_wall_s"],
+        "reward_scaler": card.get("reward_scaler", "new"),
+    }
+    curve = json.loads((run / "curve.json").read_text())
+    return {"curve": curve, "legs": [*card.get("earlier_legs", []), leg]}
 
 
 def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
@@ -512,6 +584,14 @@ def main(argv: list[str] | None = None) -> None:
         action="store_true",
         help="print where the training time goes (environment, policy, update)",
     )
+    parser.add_argument(
+        "--resume",
+        type=Path,
+        default=None,
+        metavar="RUN_DIR",
+        help="go on with a run that ended: --updates N more, its recipe, model and reward "
+        "scaler (see the module doc)",
+    )
     parser.add_argument("--quick", action="store_true", help="3 small updates")
     parser.add_argument(
         "--ship",
@@ -535,6 +615,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"shipped {bc.ship(args.ship, method='ppo', extra=extra)}")
         return
 
+    resumed = None if args.resume is None else resume_recipe(args, parser)
     probe = gym.make(args.env)
     scenario = probe.unwrapped.scenario
     n_inputs = probe.observation_space.shape[0]
@@ -550,7 +631,7 @@ def main(argv: list[str] | None = None) -> None:
         # N + D trains only on the kept steps of episodes that end within the rollout: twice the
         # longest episode holds a whole one in every lane.
         n_steps = max(n_steps, 2 * scenario.step_limit + 1)
-    updates = 3 if args.quick else args.updates
+    updates = 3 if args.quick and resumed is None else args.updates
 
     n_plus_d = args.reward == "n+d"
     actor = load_actor(args.init, args.env, n_inputs, n_outputs)
@@ -561,60 +642,88 @@ def main(argv: list[str] | None = None) -> None:
     if n_plus_d:
         wrappers.append(RedistributionRecorder)
     env_kwargs = {"control_mode": "integrated", "network": network, **training_env_options(args)}
+    # A resumed leg draws other starts than the run's first leg did.
+    env_seed = args.seed + (0 if resumed is None else len(resumed["curve"]))
     if args.vec_env == "batched":
         env = batched_sb3_vec_env(
-            args.env, n_envs=args.n_envs, seed=args.seed, lane_wrappers=wrappers, **env_kwargs
+            args.env, n_envs=args.n_envs, seed=env_seed, lane_wrappers=wrappers, **env_kwargs
         )
         env = VecMonitor(env)  # episode returns for the log (make_vec_env adds Monitor itself)
     else:
         env = make_vec_env(
             args.env,
             n_envs=args.n_envs,
-            seed=args.seed,
+            seed=env_seed,
             env_kwargs=env_kwargs,
             wrapper_class=compose(wrappers) if wrappers else None,
             vec_env_cls=SubprocVecEnv if args.vec_env == "subproc" else None,
         )
     # N + D overwrites the buffer's rewards with redistributed raw ones, so the rewards are not
     # normalised then (advantages still are, per minibatch).
-    env = VecNormalize(env, norm_obs=False, norm_reward=not n_plus_d, gamma=args.gamma)
+    if resumed is not None and (args.resume / VEC_NORMALIZE_FILE).is_file():
+        env = VecNormalize.load(str(args.resume / VEC_NORMALIZE_FILE), env)
+    else:
+        env = VecNormalize(env, norm_obs=False, norm_reward=not n_plus_d, gamma=args.gamma)
     buffer_kwargs, n_plus_d_callback = sb3_n_plus_d("closest_approach") if n_plus_d else ({}, None)
-    model = PPO(
-        GCNetActorCriticPolicy,
-        env,
-        learning_rate=args.lr,
-        clip_range=0.2,
-        n_epochs=10,
-        gamma=args.gamma,
-        gae_lambda=args.gae_lambda,
-        n_steps=n_steps,
-        batch_size=min(args.batch_size, n_steps * args.n_envs),
-        seed=args.seed,
-        device="cpu",
-        verbose=0,
-        policy_kwargs={"actor": actor, "log_std_init": args.log_std_init},
-        **buffer_kwargs,
-    )
+    if resumed is not None:
+        model = PPO.load(args.resume / "ppo_model.zip", env=env, device="cpu")
+        model.set_random_seed(args.seed + len(resumed["curve"]))
+        if n_plus_d_callback is not None:
+            raise SystemExit("--resume is not supported with --reward n+d")
+    else:
+        model = PPO(
+            GCNetActorCriticPolicy,
+            env,
+            learning_rate=args.lr,
+            clip_range=0.2,
+            n_epochs=10,
+            gamma=args.gamma,
+            gae_lambda=args.gae_lambda,
+            n_steps=n_steps,
+            batch_size=min(args.batch_size, n_steps * args.n_envs),
+            seed=args.seed,
+            device="cpu",
+            verbose=0,
+            policy_kwargs={"actor": actor, "log_std_init": args.log_std_init},
+            **buffer_kwargs,
+        )
     assert model.policy.actor_parameters().shape == (network.n_parameters,)
-    if actor is not None:
+    if actor is not None and resumed is None:
         np.testing.assert_allclose(model.policy.actor_parameters(), actor[1], rtol=1e-6, atol=1e-7)
     torch.set_num_threads(1)
 
     phases = PhaseTimes(model) if args.timings else None
     start = time.perf_counter()
-    sync = SyncNetworkIntoEnvs(log=None if args.quick else lambda line: print(line, flush=True))
+    earlier = [] if resumed is None else resumed["curve"]
+    sync = SyncNetworkIntoEnvs(
+        log=None if args.quick else lambda line: print(line, flush=True), curve=earlier
+    )
     callbacks = [sync] if n_plus_d_callback is None else [sync, n_plus_d_callback]
     if args.critic_warmup > 0:
-        callbacks.append(CriticWarmup(args.critic_warmup))
+        callbacks.append(CriticWarmup(args.critic_warmup, done=len(earlier)))
     args.out.mkdir(parents=True, exist_ok=True)
     card = PolicyCard(
         args, sys.argv[1:] if argv is None else argv, network, None if actor is None else actor[1]
     )
-    checkpoints = Checkpoints(args.out, card, sync, args.checkpoint_every, args.max_wall_s)
+    wall_before = earlier[-1]["wall_s"] if earlier else 0.0
+    if resumed is not None:
+        card.earlier_legs = resumed["legs"]
+        card.reward_scaler = (
+            f"restored from {args.resume / VEC_NORMALIZE_FILE}"
+            if (args.resume / VEC_NORMALIZE_FILE).is_file()
+            else "new (the run saved no reward scaler)"
+        )
+    checkpoints = Checkpoints(
+        args.out, card, sync, args.checkpoint_every, args.max_wall_s, wall_before
+    )
     callbacks.append(checkpoints)
-    model.learn(total_timesteps=updates * n_steps * args.n_envs, callback=CallbackList(callbacks))
+    model.learn(
+        total_timesteps=updates * model.n_steps * args.n_envs,
+        callback=CallbackList(callbacks),
+        reset_num_timesteps=resumed is None,
+    )
     elapsed = time.perf_counter() - start
-    updates = len(sync.curve)
+    updates = len(sync.curve) - len(earlier)
     if phases is not None:
         print(phases.line(elapsed, int(model.num_timesteps)), flush=True)
 
@@ -623,10 +732,11 @@ def main(argv: list[str] | None = None) -> None:
         model.policy.actor_parameters(),
         model.num_timesteps,
         sync.curve,
-        elapsed,
+        wall_before + elapsed,
         args.out / "card.json",
     )
     model.save(args.out / "ppo_model.zip")
+    model.get_vec_normalize_env().save(str(args.out / VEC_NORMALIZE_FILE))
     (args.out / "curve.json").write_text(json.dumps(sync.curve, indent=1) + "\n")
     info = final["nominal"]  # the deterministic nominal episode, network inside the dynamics
     curve = [p["mean_return_last_100"] for p in sync.curve if p["mean_return_last_100"] is not None]

@@ -17,6 +17,7 @@ import json
 import math
 import re
 import runpy
+import shutil
 import sys
 from pathlib import Path
 
@@ -269,6 +270,38 @@ def test_ppo_sb3_quick_reports_a_return_or_no_episode(ppo_quick_run):
     assert card["selection"]["split"] == "dev" and "IC" in card["selection"]["chosen_dev_score"]
     with pytest.raises(ValueError, match="is a 'ppo' card, not 'bc'"):
         ppo.bc.ship(checkpoint_card, method="bc", target=shipped)
+
+
+def test_a_run_resumed_goes_on_from_where_it_stopped(ppo_quick_run, tmp_path):
+    ppo, run, _ = ppo_quick_run
+    first = json.loads((run / "card.json").read_text())
+    copies = [tmp_path / "a", tmp_path / "b"]
+    for copy in copies:
+        shutil.copytree(run, copy)
+        with contextlib.redirect_stdout(io.StringIO()):
+            ppo.main(["--resume", str(copy), "--updates", "2", "--checkpoint-every", "2"])
+    card = json.loads((copies[0] / "card.json").read_text())
+    curve = json.loads((copies[0] / "curve.json").read_text())
+    assert [p["update"] for p in curve] == [1, 2, 3, 4, 5]
+    assert curve[:3] == json.loads((run / "curve.json").read_text())
+    assert curve[3]["samples"] > curve[2]["samples"] and curve[3]["wall_s"] >= curve[2]["wall_s"]
+    assert card["training"]["updates"] == 5
+    assert card["training"]["samples_seen"] == curve[-1]["samples"]
+    assert card["recipe"]["n_envs"] == 2 and card["seeds"] == first["seeds"]
+    [leg] = card["earlier_legs"]
+    assert leg["updates"] == 3 and leg["command"] == first["command"]
+    assert card["reward_scaler"].startswith("restored from")
+    assert (copies[0] / "checkpoints" / "update_00004.npz").is_file()
+    # The same resume gives the same network; the first leg's is not it.
+    np.testing.assert_array_equal(
+        np.load(copies[0] / "gcnet.npz")["parameters"],
+        np.load(copies[1] / "gcnet.npz")["parameters"],
+    )
+    assert card["sha256"] != first["sha256"]
+    with pytest.raises(SystemExit, match=r"takes the recipe from its card\.json; do not give --lr"):
+        ppo.main(["--resume", str(copies[0]), "--lr", "1e-3"])
+    with pytest.raises(SystemExit, match=r"no card\.json"):
+        ppo.main(["--resume", str(tmp_path / "nothing_here")])
 
 
 def test_learning_curves_summarise_and_plot_the_runs(ppo_quick_run, tmp_path, capsys):
