@@ -616,6 +616,8 @@ def main(argv: list[str] | None = None) -> None:
         return
 
     resumed = None if args.resume is None else resume_recipe(args, parser)
+    if resumed is not None and args.reward == "n+d":
+        raise SystemExit("--resume is not supported with --reward n+d")
     probe = gym.make(args.env)
     scenario = probe.unwrapped.scenario
     n_inputs = probe.observation_space.shape[0]
@@ -668,8 +670,6 @@ def main(argv: list[str] | None = None) -> None:
     if resumed is not None:
         model = PPO.load(args.resume / "ppo_model.zip", env=env, device="cpu")
         model.set_random_seed(args.seed + len(resumed["curve"]))
-        if n_plus_d_callback is not None:
-            raise SystemExit("--resume is not supported with --reward n+d")
     else:
         model = PPO(
             GCNetActorCriticPolicy,
@@ -725,7 +725,8 @@ def main(argv: list[str] | None = None) -> None:
     elapsed = time.perf_counter() - start
     updates = len(sync.curve) - len(earlier)
     if phases is not None:
-        print(phases.line(elapsed, int(model.num_timesteps)), flush=True)
+        samples_before = earlier[-1]["samples"] if earlier else 0
+        print(phases.line(elapsed, int(model.num_timesteps) - samples_before), flush=True)
 
     final = card.write(
         args.out / "gcnet.npz",
