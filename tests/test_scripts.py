@@ -345,6 +345,23 @@ def test_select_checkpoint_scores_on_the_dev_split(ppo_quick_run, tmp_path, caps
         select.main([str(run), "--env", "psyche", "--converged-nominal-only"])
 
 
+def test_select_checkpoint_screens_by_training_convergence(tmp_path):
+    select = load_script(ROOT / "baselines" / "select_checkpoint.py")
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    shares = [10, 10, 90, 90, 90, 90, 90, 90, 20, 20, 20, 20, None, 60, 60, 60, 60, 60, 0, 0]
+    curve = [{"update": i + 1, "converged_percent": c} for i, c in enumerate(shares)]
+    (run / "curve.json").write_text(json.dumps(curve))
+    for update in (5, 10, 15, 20):
+        (run / "checkpoints" / f"update_{update:05d}.npz").write_bytes(b"")
+    # Checkpoint N averages updates N - 2 .. N + 2 (the curve's points N - 3 .. N + 1).
+    assert select.training_convergence(run, run / "checkpoints" / "update_00005.npz") == 90
+    assert select.training_convergence(run, run / "checkpoints" / "update_00015.npz") == 60
+    picked = select.networks_of([run], every=1, top_by_training=2)
+    assert [p.name for p in picked] == ["update_00005.npz", "update_00015.npz", "update_00020.npz"]
+    assert len(select.networks_of([run], every=1)) == 4
+
+
 def test_ppo_torchrl_quick_reports_a_return_or_no_episode(tmp_path, capsys):
     pytest.importorskip("torchrl")
     ppo = load_script(ROOT / "baselines" / "ppo_torchrl.py")
