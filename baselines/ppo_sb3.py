@@ -740,7 +740,11 @@ def main(argv: list[str] | None = None) -> None:
     model.get_vec_normalize_env().save(str(args.out / VEC_NORMALIZE_FILE))
     (args.out / "curve.json").write_text(json.dumps(sync.curve, indent=1) + "\n")
     info = final["nominal"]  # the deterministic nominal episode, network inside the dynamics
-    curve = [p["mean_return_last_100"] for p in sync.curve if p["mean_return_last_100"] is not None]
+    curve = [
+        p["mean_return_last_100"]
+        for p in sync.curve[len(earlier) :]  # this leg's
+        if p["mean_return_last_100"] is not None
+    ]
     print(
         f"{args.env}: {updates} updates x {n_steps * args.n_envs} steps in {elapsed:.1f} s; "
         "mean return of the last 100 episodes: "
