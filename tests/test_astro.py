@@ -177,7 +177,11 @@ def test_kepler_invariants_and_round_trip(kind):
         e0, e1 = orbital_energy(r0, v0, MU), orbital_energy(r, v, MU)
         assert abs(e1 - e0) <= 1e-13 * (abs(e0) + np.dot(v0, v0)), (e0, e1)
         h0, h1 = np.cross(r0, v0), np.cross(r, v)
-        assert _rel(h1, h0) < 1e-13
+        # 4e-13 is about 1,800 ulp. The Lagrange coefficients come from heyoka's JIT-compiled
+        # function, whose rounding follows the host CPU: measured 1.04e-13 (470 ulp) on one
+        # hyperbolic arc on one AMD EPYC machine, below 1e-13 on the one before. A wrong
+        # propagation is off by far more.
+        assert _rel(h1, h0) < 4e-13
         rb, vb = propagate_kepler(r, v, -dt, MU)
         assert _rel(rb, r0) < 1e-12 and _rel(vb, v0) < 1e-12
 
