@@ -137,20 +137,12 @@ class Checkpoints(BaseCallback):
     ``samples_seen`` counts the N rollouts. A run of ``--updates N - 1`` ends on the same actor.
     """
 
-    def __init__(
-        self,
-        out: Path,
-        card,
-        sync,
-        every: int,
-        max_wall_s: float | None,
-        wall_before: float = 0.0,
-    ):
-        """``max_wall_s`` limits this leg; ``wall_before``: a resumed run's earlier legs' wall
-        time, which the cards count."""
+    def __init__(self, out: Path, card, sync, every: int, max_wall_s: float | None):
+        """``max_wall_s`` limits this leg; the cards count the run's whole wall time
+        (``sync.wall_s()``, earlier legs included)."""
         super().__init__()
         self.out, self.card, self.sync = out, card, sync
-        self.every, self.max_wall_s, self.wall_before = every, max_wall_s, wall_before
+        self.every, self.max_wall_s = every, max_wall_s
         self._start = time.perf_counter()
         self.stopped_by_wall_time = False
 
@@ -162,7 +154,7 @@ class Checkpoints(BaseCallback):
                 self.model.policy.actor_parameters(),
                 self.model.num_timesteps,
                 self.sync.curve,
-                self.wall_before + time.perf_counter() - self._start,
+                self.sync.wall_s(),
             )
 
     def _on_step(self) -> bool:
@@ -248,6 +240,10 @@ class SyncNetworkIntoEnvs(BaseCallback):
         self._finished = self._converged = 0
         self._start = time.perf_counter() - (self.curve[-1]["wall_s"] if self.curve else 0.0)
 
+    def wall_s(self) -> float:
+        """Seconds of training so far, a resumed run's earlier legs included."""
+        return time.perf_counter() - self._start
+
     def _on_rollout_start(self) -> None:
         self.training_env.env_method("set_network_parameters", self.model.policy.actor_parameters())
 
@@ -266,7 +262,7 @@ class SyncNetworkIntoEnvs(BaseCallback):
             returns,
             self._finished,
             self._converged,
-            time.perf_counter() - self._start,
+            self.wall_s(),
         )
         self.curve.append(point)
         self._finished = self._converged = 0
@@ -662,8 +658,9 @@ def main(argv: list[str] | None = None) -> None:
         )
     # N + D overwrites the buffer's rewards with redistributed raw ones, so the rewards are not
     # normalised then (advantages still are, per minibatch).
-    if resumed is not None and (args.resume / VEC_NORMALIZE_FILE).is_file():
-        env = VecNormalize.load(str(args.resume / VEC_NORMALIZE_FILE), env)
+    saved_scaler = None if resumed is None else args.resume / VEC_NORMALIZE_FILE
+    if saved_scaler is not None and saved_scaler.is_file():
+        env = VecNormalize.load(str(saved_scaler), env)
     else:
         env = VecNormalize(env, norm_obs=False, norm_reward=not n_plus_d, gamma=args.gamma)
     buffer_kwargs, n_plus_d_callback = sb3_n_plus_d("closest_approach") if n_plus_d else ({}, None)
@@ -709,13 +706,11 @@ def main(argv: list[str] | None = None) -> None:
     if resumed is not None:
         card.earlier_legs = resumed["legs"]
         card.reward_scaler = (
-            f"restored from {args.resume / VEC_NORMALIZE_FILE}"
-            if (args.resume / VEC_NORMALIZE_FILE).is_file()
+            f"restored from {saved_scaler}"
+            if saved_scaler.is_file()
             else "new (the run saved no reward scaler)"
         )
-    checkpoints = Checkpoints(
-        args.out, card, sync, args.checkpoint_every, args.max_wall_s, wall_before
-    )
+    checkpoints = Checkpoints(args.out, card, sync, args.checkpoint_every, args.max_wall_s)
     callbacks.append(checkpoints)
     model.learn(
         total_timesteps=updates * model.n_steps * args.n_envs,

@@ -14,8 +14,8 @@ the nominal episode flown inside the dynamics) says that episode did not converg
 below any that did, and a landing's dev split costs minutes per network. ``--top-by-training K``
 scores, of each run, only the K checkpoints whose training rollouts converged most often (the
 share in the curve, averaged over the five updates around the checkpoint: episodes under the
-training's starts and exploration noise, free to read) and the last one. Writes ``dev_scores.json`` beside the first run (or ``--output``); a network already
-scored there (same file contents, same samples per kind) is not flown again, so a run can be
+training's starts and exploration noise, free to read) and the last one. Writes
+``dev_scores.json`` beside the first run (or ``--output``); a network already scored there (same file contents, same samples per kind) is not flown again, so a run can be
 scored while it trains and again when it ends.
 """
 
@@ -47,10 +47,9 @@ def nominal_converged(network: Path) -> bool | None:
     return bool(json.loads(card.read_text())["nominal"]["converged"])
 
 
-def training_convergence(run: Path, checkpoint: Path) -> float:
+def training_convergence(curve: list[dict], checkpoint: Path) -> float:
     """The share of training episodes that converged over the five rollouts around a checkpoint
-    (``run/curve.json``; -1 where none ended or the curve does not reach it)."""
-    curve = json.loads((run / "curve.json").read_text())
+    (``curve``: the run's curve.json; -1 where none ended or the curve does not reach it)."""
     update = int(checkpoint.stem.removeprefix("update_"))
     shares = [
         p["converged_percent"]
@@ -69,7 +68,8 @@ def networks_of(paths: list[Path], every: int, top_by_training: int | None = Non
         checkpoints = sorted((path / "checkpoints").glob("update_*.npz"))
         picked = checkpoints[every - 1 :: every]
         if top_by_training is not None:
-            ranked = sorted(picked, key=lambda c: -training_convergence(path, c))
+            curve = json.loads((path / "curve.json").read_text())
+            ranked = sorted(picked, key=lambda c: -training_convergence(curve, c))
             picked = sorted(ranked[:top_by_training])
         if checkpoints and checkpoints[-1] not in picked:
             picked.append(checkpoints[-1])

@@ -355,8 +355,8 @@ def test_select_checkpoint_screens_by_training_convergence(tmp_path):
     for update in (5, 10, 15, 20):
         (run / "checkpoints" / f"update_{update:05d}.npz").write_bytes(b"")
     # Checkpoint N averages updates N - 2 .. N + 2 (the curve's points N - 3 .. N + 1).
-    assert select.training_convergence(run, run / "checkpoints" / "update_00005.npz") == 90
-    assert select.training_convergence(run, run / "checkpoints" / "update_00015.npz") == 60
+    assert select.training_convergence(curve, run / "checkpoints" / "update_00005.npz") == 90
+    assert select.training_convergence(curve, run / "checkpoints" / "update_00015.npz") == 60
     picked = select.networks_of([run], every=1, top_by_training=2)
     assert [p.name for p in picked] == ["update_00005.npz", "update_00015.npz", "update_00020.npz"]
     assert len(select.networks_of([run], every=1)) == 4
