@@ -453,7 +453,13 @@ def resume_recipe(args, parser: argparse.ArgumentParser) -> dict:
         "training_wall_s": card["training"]["training_wall_s"],
         "reward_scaler": card.get("reward_scaler", "new"),
     }
-    curve = json.loads((run / "curve.json").read_text())
+    # Checkpoints rewrite curve.json during a leg, but the model and the card are saved only at
+    # its end: a leg that was stopped leaves a curve longer than the model's, which is cut back.
+    curve = json.loads((run / "curve.json").read_text())[: leg["updates"]]
+    if len(curve) != leg["updates"]:
+        raise SystemExit(
+            f"--resume {run}: curve.json has {len(curve)} updates, card.json {leg['updates']}"
+        )
     return {"curve": curve, "legs": [*card.get("earlier_legs", []), leg]}
 
 

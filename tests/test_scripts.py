@@ -278,6 +278,12 @@ def test_a_run_resumed_goes_on_from_where_it_stopped(ppo_quick_run, tmp_path):
     copies = [tmp_path / "a", tmp_path / "b"]
     for copy in copies:
         shutil.copytree(run, copy)
+    # The second copy is as a stopped leg leaves it: its checkpoints rewrote curve.json past the
+    # saved model, whose own curve the resume must go on from.
+    stopped = json.loads((run / "curve.json").read_text())
+    stopped += [dict(stopped[-1], update=4), dict(stopped[-1], update=5)]
+    (copies[1] / "curve.json").write_text(json.dumps(stopped))
+    for copy in copies:
         with contextlib.redirect_stdout(io.StringIO()):
             ppo.main(["--resume", str(copy), "--updates", "2", "--checkpoint-every", "2"])
     card = json.loads((copies[0] / "card.json").read_text())
@@ -297,6 +303,8 @@ def test_a_run_resumed_goes_on_from_where_it_stopped(ppo_quick_run, tmp_path):
         np.load(copies[0] / "gcnet.npz")["parameters"],
         np.load(copies[1] / "gcnet.npz")["parameters"],
     )
+    resumed_stopped = json.loads((copies[1] / "curve.json").read_text())
+    assert [p["update"] for p in resumed_stopped] == [1, 2, 3, 4, 5]
     assert card["sha256"] != first["sha256"]
     with pytest.raises(SystemExit, match=r"takes the recipe from its card\.json; do not give --lr"):
         ppo.main(["--resume", str(copies[0]), "--lr", "1e-3"])
