@@ -51,7 +51,8 @@ come from ``DIR`` (the recipe from its ``card.json``: options given beside ``--r
 numbers and checkpoints go on from where it stopped, and the card records each leg. A resumed
 run is not the run that would have gone on uninterrupted (the environments and SB3 are re-seeded
 with ``seed + updates so far``, and the rollout under way when a wall-time limit struck is lost),
-but the same resume command gives the same result.
+but the same resume command gives the same result. Every checkpoint also saves the run's
+resumable state, so a run stopped from outside or by an error goes on from its last checkpoint.
 """
 
 from __future__ import annotations
@@ -135,6 +136,9 @@ class Checkpoints(BaseCallback):
     Checkpoint N is written when rollout N ends, before SB3 trains on it: it is the actor that
     flew rollout N (the curve's point N), trained by the N - 1 updates before it, and its card's
     ``samples_seen`` counts the N rollouts. A run of ``--updates N - 1`` ends on the same actor.
+    The run's resumable state (model, reward scaler, ``card.json``, ``gcnet.npz``) is saved with
+    it, so a resume from a stopped run goes on after rollout N, which is not trained on (as the
+    rollout under way is not when the wall-time limit strikes).
     """
 
     def __init__(self, out: Path, card, sync, every: int, max_wall_s: float | None):
@@ -149,12 +153,19 @@ class Checkpoints(BaseCallback):
     def _on_rollout_end(self) -> None:
         update = len(self.sync.curve)
         if self.every > 0 and update % self.every == 0:
-            self.card.write_checkpoint(
-                self.out,
-                self.model.policy.actor_parameters(),
-                self.model.num_timesteps,
+            flat = self.model.policy.actor_parameters()
+            samples, wall_s = self.model.num_timesteps, self.sync.wall_s()
+            self.card.write_checkpoint(self.out, flat, samples, self.sync.curve, wall_s)
+            # The run's own state too, so that a run stopped from outside, or by an error, goes
+            # on (--resume) from its last checkpoint instead of the start of its leg.
+            save_resumable_state(self.model, self.out)
+            self.card.write(
+                self.out / "gcnet.npz",
+                flat,
+                samples,
                 self.sync.curve,
-                self.sync.wall_s(),
+                wall_s,
+                self.out / "card.json",
             )
 
     def _on_step(self) -> bool:
@@ -268,6 +279,13 @@ class SyncNetworkIntoEnvs(BaseCallback):
         self._finished = self._converged = 0
         if self.log is not None:
             self.log(curve_line(point))
+
+
+def save_resumable_state(model, out: Path) -> None:
+    """What ``--resume`` needs beside the card and the curve: the SB3 model (weights, log std,
+    Adam's state) and the reward scaler's statistics."""
+    model.save(out / "ppo_model.zip")
+    model.get_vec_normalize_env().save(str(out / VEC_NORMALIZE_FILE))
 
 
 def curve_point(update, samples, last_returns, finished, converged, wall_s) -> dict:
@@ -737,8 +755,7 @@ def main(argv: list[str] | None = None) -> None:
         wall_before + elapsed,
         args.out / "card.json",
     )
-    model.save(args.out / "ppo_model.zip")
-    model.get_vec_normalize_env().save(str(args.out / VEC_NORMALIZE_FILE))
+    save_resumable_state(model, args.out)
     (args.out / "curve.json").write_text(json.dumps(sync.curve, indent=1) + "\n")
     info = final["nominal"]  # the deterministic nominal episode, network inside the dynamics
     curve = [

@@ -312,6 +312,39 @@ def test_a_run_resumed_goes_on_from_where_it_stopped(ppo_quick_run, tmp_path):
         ppo.main(["--resume", str(tmp_path / "nothing_here")])
 
 
+def test_a_run_stopped_by_an_error_goes_on_from_its_last_checkpoint(
+    ppo_quick_run, tmp_path, monkeypatch
+):
+    ppo, run, _ = ppo_quick_run
+    copy = tmp_path / "stopped"
+    shutil.copytree(run, copy)
+    write_checkpoint = ppo.PolicyCard.write_checkpoint
+    calls = []
+
+    def fail_on_the_second(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise RuntimeError("the integration failed")
+        return write_checkpoint(self, *args, **kwargs)
+
+    monkeypatch.setattr(ppo.PolicyCard, "write_checkpoint", fail_on_the_second)
+    with (
+        pytest.raises(RuntimeError, match="integration failed"),
+        contextlib.redirect_stdout(io.StringIO()),
+    ):
+        ppo.main(["--resume", str(copy), "--updates", "3", "--checkpoint-every", "1"])
+    card = json.loads((copy / "card.json").read_text())
+    assert card["training"]["updates"] == 4  # the first checkpoint's state, not the leg's start
+    monkeypatch.setattr(ppo.PolicyCard, "write_checkpoint", write_checkpoint)
+    with contextlib.redirect_stdout(io.StringIO()):
+        ppo.main(["--resume", str(copy), "--updates", "1"])
+    curve = json.loads((copy / "curve.json").read_text())
+    assert [p["update"] for p in curve] == [1, 2, 3, 4, 5]
+    assert [
+        leg["updates"] for leg in json.loads((copy / "card.json").read_text())["earlier_legs"]
+    ] == [3, 4]
+
+
 def test_learning_curves_summarise_and_plot_the_runs(ppo_quick_run, tmp_path, capsys):
     _, run, _ = ppo_quick_run
     curves = load_script(ROOT / "baselines" / "learning_curves.py")
