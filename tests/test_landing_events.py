@@ -70,3 +70,17 @@ def test_stage_hand_over_gives_the_single_integrator_episode(env_id):
     assert int(outcome) == -1 and k == len(controls) - 1
     assert ta.time * u.units.time_s == pytest.approx(info["time_of_flight_s"], rel=1e-12)
     np.testing.assert_allclose(ta.state, u._state, rtol=0, atol=1e-11 * np.abs(ta.state).max())
+
+
+def test_a_failed_landing_integration_names_its_stage_and_altitude():
+    env = gym.make("SpaceGC/67P-v0")
+    env.reset(seed=0)
+    base = env.unwrapped
+    # At the body's centre, inside it: point-mass gravity makes the state non-finite.
+    base._state[:6] = [1e-9, 0.0, 0.0, 0.0, 0.0, 0.0]
+    with pytest.raises(RuntimeError) as failure:
+        env.step(np.zeros(4))
+    message = str(failure.value)
+    assert "the integration failed" in message and "in event stage 0 of 2" in message
+    centre = float(base.terminal_events.surface_model.altitude(np.zeros(3)))
+    assert centre < -100.0 and f"at altitude {centre:.1f} m" in message

@@ -428,7 +428,8 @@ class SpacecraftGuidanceEnv(gym.Env):
             if not -len(outcomes) <= outcome < 0:
                 raise RuntimeError(
                     f"the integration failed (heyoka outcome {outcome}) at t = "
-                    f"{self._integrator.time * self.units.time_s} s with state "
+                    f"{self._integrator.time * self.units.time_s} s in event stage {self._stage} "
+                    f"of {len(self.terminal_events.stages)}{self._altitude_note()} with state "
                     f"{self._state.tolist()}"
                 )
             name = outcomes[-outcome - 1]
@@ -437,6 +438,16 @@ class SpacecraftGuidanceEnv(gym.Env):
             stage = int(name.removeprefix(STAGE_SWITCH_PREFIX))
             self._enter_stage(stage, self._integrator.time, self._state)
             outcome = self._propagate(t_next)
+
+    def _altitude_note(self) -> str:
+        """For a failed landing integration: the altitude of the last finite position."""
+        model = self.terminal_events.surface_model
+        position = np.asarray(self._state[:3], dtype=float) * self.units.length_m
+        if model is None or not np.isfinite(position).all():
+            return ""
+        altitude = float(model.altitude(position))
+        level = self.terminal_events.surface_level_m
+        return f", at altitude {altitude:.1f} m (the surface event's level: {level:.1f} m)"
 
     def _enter_stage(self, stage: int, t: float, state: np.ndarray) -> None:
         """Make ``stage``'s integrator the active one, at time ``t`` and ``state``."""
