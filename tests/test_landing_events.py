@@ -10,6 +10,7 @@ import pytest
 
 import spacegc_envs  # noqa: F401
 from spacegc_envs.dynamics import make_integrator
+from spacegc_envs.envs.events import EXIT_SPHERE_MARGIN
 from spacegc_envs.guidance import ZemZevGuidance
 
 LANDINGS = ["SpaceGC/Psyche-v0", "SpaceGC/67P-v0"]
@@ -84,3 +85,32 @@ def test_a_failed_landing_integration_names_its_stage_and_altitude():
     assert "the integration failed" in message and "in event stage 0 of 2" in message
     centre = float(base.terminal_events.surface_model.altitude(np.zeros(3)))
     assert centre < -100.0 and f"at altitude {centre:.1f} m" in message
+
+
+@pytest.mark.parametrize("env_id", LANDINGS)
+def test_the_near_stage_is_left_clear_of_the_entry_sphere(env_id):
+    # Handed back on the entry sphere itself, rounding would decide the sign of the entry
+    # event's function: a grazing exit that turned back in could go on in the far stage, which
+    # has no surface event, into the body. The exit sphere is larger, so the far stage starts
+    # clearly outside.
+    u = gym.make(env_id).unwrapped
+    events, b = u.terminal_events, u.terminal_events.bounding_radius
+    far, near = events.stages
+    [entry] = [e for e, name in zip(far.events, far.outcomes, strict=True) if name == "stage:1"]
+    [leave] = [e for e, name in zip(near.events, near.outcomes, strict=True) if name == "stage:0"]
+    x, y, z = hy.make_vars("x", "y", "z")
+    functions = hy.cfunc([entry[0], leave[0]], vars=[x, y, z])
+    on_exit_sphere = np.array([b * (1.0 + EXIT_SPHERE_MARGIN), 0.0, 0.0])
+    entry_value, leave_value = functions(on_exit_sphere)
+    assert abs(leave_value) < 1e-12 * b * b
+    assert entry_value > 1.9 * EXIT_SPHERE_MARGIN * b * b  # the far stage starts outside
+    assert entry[1] == hy.event_direction.negative and leave[1] == hy.event_direction.positive
+    # A lander flown out of the near stage ends the step in the far stage, outside both.
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    u = env.unwrapped
+    speed = 0.1 * b / u._step_interval
+    u._enter_stage(1, u._integrator.time, np.array([b, 0.0, 0.0, speed, 0.0, 0.0, u._state[6]]))
+    env.step(np.array([-1.0, 1.0, 0.0, 0.0]))  # engine off
+    assert u._stage == 0
+    assert u.terminal_events.stage_of(on_exit_sphere) == 0

@@ -47,6 +47,7 @@ from spacegc_envs.envs.control_modes import (
     make_control_mode,
 )
 from spacegc_envs.envs.events import (
+    EXIT_SPHERE_MARGIN,
     STAGE_SWITCH_PREFIX,
     TARGET_EVENT,
     TerminalEvents,
@@ -427,8 +428,11 @@ def test_psyche_stages_hand_over_on_the_bounding_sphere():
     np.testing.assert_allclose(far_values[:, 0], r2 - bound**2, rtol=1e-13)
     np.testing.assert_allclose(far_values[:, 1], escape**2 - r2, rtol=1e-13)
     # The surface event: (altitude(L r) - level) / L, with the model's numpy altitude.
+    # The near stage's exit: a slightly larger sphere (a hysteresis; events.py's module doc).
     near_values = event_values([near.events[1][0]], positions)[:, 0]
-    np.testing.assert_allclose(near_values, r2 - bound**2, rtol=1e-13)
+    exit_radius = bound * (1.0 + EXIT_SPHERE_MARGIN)
+    assert EXIT_SPHERE_MARGIN == 1e-4
+    np.testing.assert_allclose(near_values, r2 - exit_radius**2, rtol=1e-13)
     surface = event_values([near.events[0][0]], positions)[:, 0]
     want = (model.altitude(positions * length) - level) / length
     np.testing.assert_allclose(surface, want, rtol=1e-11, atol=1e-13)

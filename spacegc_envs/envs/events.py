@@ -14,8 +14,17 @@ the surface network's rapid spatial variation would force dozens of Taylor steps
 everywhere, even 100 km from the body. Far from the body (stage 0) the only events are entering
 the body's bounding sphere (a radius that contains the whole event level set) and escaping; on
 entering, the environment hands the state over to stage 1, which carries the surface event and
-an exit event on the same sphere that hands it back. Both stages are compiled once; the hand-over
-happens at an event, so it is exact, and the episode is the same as with one integrator.
+an exit event that hands it back. Both stages are compiled once; the hand-over happens at an
+event, so it is exact, and the episode is the same as with one integrator.
+
+The exit sphere is larger than the entry sphere by :data:`EXIT_SPHERE_MARGIN` (relative).
+On one sphere, a lander handed back to stage 0 starts on the entry event's zero, where rounding
+decides its sign: one that left stage 1 grazing and turned back in at once could re-enter
+without the entry function ever turning positive, fly on in stage 0 (which has no surface
+event) and go through the body. This happened once in about 20 M steps of 67P training (the
+integration failed at the nucleus' centre); with the margin the entry function starts at
+about 2e-4 b^2, far above rounding, at the cost of 1e-4 b (0.4 m on 67P) of stage 1 outside
+the entry sphere.
 """
 
 from __future__ import annotations
@@ -30,6 +39,8 @@ import numpy as np
 from spacegc_envs.scenarios import Scenario, SphereEvent, SurfaceEvent
 
 TARGET_EVENT = "target_event"
+# The near stage's exit sphere over its entry sphere (radii): a hysteresis (see the module doc).
+EXIT_SPHERE_MARGIN = 1e-4
 # Outcomes of the form "stage:<k>" hand the state over to stage k.
 STAGE_SWITCH_PREFIX = "stage:"
 
@@ -142,6 +153,8 @@ def build_terminal_events(scenario: Scenario, target) -> TerminalEvents:
         level_m = float(scenario.event.altitude_m)
     bound = _bounding_radius_cached(scenario.event.body, level_m) / length_m
     inside = _radius_squared(x, y, z) - bound * bound
+    exit_radius = bound * (1.0 + EXIT_SPHERE_MARGIN)
+    outside = _radius_squared(x, y, z) - exit_radius * exit_radius
     altitude_m = model.altitude_expression(length_m * x, length_m * y, length_m * z)
     surface = ((altitude_m - level_m) / length_m, negative)
     far = Stage(
@@ -149,7 +162,7 @@ def build_terminal_events(scenario: Scenario, target) -> TerminalEvents:
         (f"{STAGE_SWITCH_PREFIX}1", *crash_outcomes, "escape"),
     )
     near = Stage(
-        [surface, (inside, positive), *crash_events],
+        [surface, (outside, positive), *crash_events],
         (TARGET_EVENT, f"{STAGE_SWITCH_PREFIX}0", *crash_outcomes),
         compact_mode=True,
     )
