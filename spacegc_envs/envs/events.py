@@ -18,13 +18,14 @@ an exit event that hands it back. Both stages are compiled once; the hand-over h
 event, so it is exact, and the episode is the same as with one integrator.
 
 The exit sphere is larger than the entry sphere by :data:`EXIT_SPHERE_MARGIN` (relative).
-On one sphere, a lander handed back to stage 0 starts on the entry event's zero, where rounding
-decides its sign: one that left stage 1 grazing and turned back in at once could re-enter
-without the entry function ever turning positive, fly on in stage 0 (which has no surface
-event) and go through the body. This happened once in about 20 M steps of 67P training (the
-integration failed at the nucleus' centre); with the margin the entry function starts at
-about 2e-4 b^2, far above rounding, at the cost of 1e-4 b (0.4 m on 67P) of stage 1 outside
-the entry sphere.
+On one sphere, a lander handed back to stage 0 would start on the entry event's zero, where
+rounding decides its sign: one that left stage 1 grazing and turned back in at once could
+re-enter without the entry function ever turning positive, fly on in stage 0 (which has no
+surface event) and go through the body. A 67P training run failed so, once in about 20 M steps
+(the integration failed in stage 0 at the nucleus' centre; that grazing was the cause is
+inferred). With the margin, the far stage's entry function starts at about 2e-4 b^2, far above
+rounding, at the cost of 1e-4 b of near stage outside the entry sphere (0.28 m on 67P, 15 m on
+Psyche).
 """
 
 from __future__ import annotations
