@@ -62,6 +62,7 @@ import hashlib
 import json
 import math
 import shlex
+import shutil
 import sys
 import time
 from dataclasses import asdict
@@ -153,20 +154,18 @@ class Checkpoints(BaseCallback):
     def _on_rollout_end(self) -> None:
         update = len(self.sync.curve)
         if self.every > 0 and update % self.every == 0:
-            flat = self.model.policy.actor_parameters()
-            samples, wall_s = self.model.num_timesteps, self.sync.wall_s()
-            self.card.write_checkpoint(self.out, flat, samples, self.sync.curve, wall_s)
-            # The run's own state too, so that a run stopped from outside, or by an error, goes
-            # on (--resume) from its last checkpoint instead of the start of its leg.
-            save_resumable_state(self.model, self.out)
-            self.card.write(
-                self.out / "gcnet.npz",
-                flat,
-                samples,
+            card = self.card.write_checkpoint(
+                self.out,
+                self.model.policy.actor_parameters(),
+                self.model.num_timesteps,
                 self.sync.curve,
-                wall_s,
-                self.out / "card.json",
+                self.sync.wall_s(),
             )
+            # The run's own state too, so that a run stopped from outside, or by an error, goes
+            # on (--resume) from its last checkpoint instead of the start of its leg: the model,
+            # then the card that counts its updates.
+            save_resumable_state(self.model, self.out)
+            self.card.adopt_checkpoint(self.out, card)
 
     def _on_step(self) -> bool:
         # False ends SB3's learn() (the rollout under way is dropped, not trained on).
@@ -391,12 +390,21 @@ class PolicyCard:
 
     def write_checkpoint(
         self, out: Path, flat: np.ndarray, samples_seen: int, curve: list[dict], wall_s: float
-    ) -> None:
+    ) -> dict:
         """``out/checkpoints/update_NNNNN.{npz,json}`` (N = the curve's length) and the curve so
-        far (``out/curve.json``)."""
+        far (``out/curve.json``); the checkpoint's card."""
         name = f"update_{len(curve):05d}.npz"
-        self.write(out / "checkpoints" / name, flat, samples_seen, curve, wall_s)
+        card = self.write(out / "checkpoints" / name, flat, samples_seen, curve, wall_s)
         (out / "curve.json").write_text(json.dumps(curve, indent=1) + "\n")
+        return card
+
+    @staticmethod
+    def adopt_checkpoint(out: Path, card: dict) -> None:
+        """Make checkpoint ``card`` the run's own actor and card (``out/gcnet.npz``,
+        ``out/card.json``), as ``--resume`` reads them: a copy, so the nominal is flown once."""
+        shutil.copyfile(out / "checkpoints" / card["network_file"], out / "gcnet.npz")
+        card = {**card, "network_file": "gcnet.npz"}
+        (out / "card.json").write_text(json.dumps(card, indent=1) + "\n")
 
 
 def load_actor(init: str | None, env_id: str, n_inputs: int, n_outputs: int):
@@ -471,8 +479,8 @@ def resume_recipe(args, parser: argparse.ArgumentParser) -> dict:
         "training_wall_s": card["training"]["training_wall_s"],
         "reward_scaler": card.get("reward_scaler", "new"),
     }
-    # Checkpoints rewrite curve.json during a leg, but the model and the card are saved only at
-    # its end: a leg that was stopped leaves a curve longer than the model's, which is cut back.
+    # A run stopped between a checkpoint's writes, or written before checkpoints saved the model
+    # and the card, leaves a curve longer than the model's: it is cut back to the card's.
     curve = json.loads((run / "curve.json").read_text())[: leg["updates"]]
     if len(curve) != leg["updates"]:
         raise SystemExit(
