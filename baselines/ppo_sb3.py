@@ -174,17 +174,25 @@ class Checkpoints(BaseCallback):
         return not self.stopped_by_wall_time
 
 
-class PhaseTimes:
-    """Wall time spent in each phase of training, measured by wrapping the model's methods:
-    ``env`` (the vector env's steps, integration and everything under it), ``policy`` (the
-    actor-critic's forward passes while collecting), ``update`` (SB3's ``train``: the PPO
-    epochs); what is left of the total is SB3's own loop and the callbacks."""
+class PhaseTimes(BaseCallback):
+    """Wall time spent in each phase of training: ``env`` (the vector env's steps, integration
+    and everything under it), ``policy`` (the actor-critic's forward passes while collecting),
+    ``update`` (from the end of one rollout to the start of the next: SB3's ``train``, the PPO
+    epochs); what is left of the total is SB3's own loop and the other callbacks (put this one
+    last, so that their rollout-end work is not counted as the update's). ``finish()`` after
+    ``learn`` counts the last update.
+
+    Nothing that is saved is wrapped: SB3 pickles the model's instance attributes into its zip,
+    and the reward scaler with every checkpoint."""
 
     def __init__(self, model) -> None:
+        super().__init__()
         self.seconds = {"env": 0.0, "policy": 0.0, "update": 0.0}
-        self._wrap(model.env, "step", "env")
-        self._wrap(model.policy, "forward", "policy")
-        self._wrap(model, "train", "update")
+        envs = model.env.venv if isinstance(model.env, VecNormalize) else model.env
+        self._wrap(envs, "step_async", "env")
+        self._wrap(envs, "step_wait", "env")
+        self._wrap(model.policy, "forward", "policy")  # the policy is saved as a state dict
+        self._rollout_end: float | None = None
 
     def _wrap(self, owner, name: str, phase: str) -> None:
         inner = getattr(owner, name)
@@ -197,6 +205,20 @@ class PhaseTimes:
                 self.seconds[phase] += time.perf_counter() - start
 
         setattr(owner, name, timed)
+
+    def _on_rollout_start(self) -> None:
+        self.finish()
+
+    def _on_rollout_end(self) -> None:
+        self._rollout_end = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        return True
+
+    def finish(self) -> None:
+        if self._rollout_end is not None:
+            self.seconds["update"] += time.perf_counter() - self._rollout_end
+            self._rollout_end = None
 
     def line(self, total_s: float, samples: int) -> str:
         parts = [
@@ -744,6 +766,8 @@ def main(argv: list[str] | None = None) -> None:
         )
     checkpoints = Checkpoints(args.out, card, sync, args.checkpoint_every, args.max_wall_s)
     callbacks.append(checkpoints)
+    if phases is not None:
+        callbacks.append(phases)
     model.learn(
         total_timesteps=updates * model.n_steps * args.n_envs,
         callback=CallbackList(callbacks),
@@ -752,6 +776,7 @@ def main(argv: list[str] | None = None) -> None:
     elapsed = time.perf_counter() - start
     updates = len(sync.curve) - len(earlier)
     if phases is not None:
+        phases.finish()
         samples_before = earlier[-1]["samples"] if earlier else 0
         print(phases.line(elapsed, int(model.num_timesteps) - samples_before), flush=True)
 

@@ -111,6 +111,20 @@ def test_careful_scipy_rhs_is_the_numpy_rhs():
             )
 
 
+def test_tolerance_protocol_compares_the_protocol_episodes(capsys):
+    bench = load_benchmark("tolerance_protocol.py")
+    bench.main(["--envs", "gtoc11", "--tolerances", "1e-4", "--samples", "2", "--split", "dev"])
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line.startswith("| 1e-04 |")]
+    assert [row.split(" | ")[3] for row in rows] == ["ZOH", "OD", "EX"], out
+    # GTOC11's long rendezvous amplifies a 1e-4 tolerance: episodes differ, and the table says so
+    cells = [row.strip("| ").split(" | ") for row in rows]
+    assert all(int(c[4]) == 2 and 0 <= int(c[7]) <= 2 for c in cells), out
+    assert any(float(c[8]) > 0 for c in cells), out
+    with pytest.raises(SystemExit):
+        bench.main(["--envs", "gtoc11", "--tolerances", "2"])
+
+
 def test_integrated_speed_table(capsys):
     load_benchmark("integrated_speed.py").main(
         [
@@ -222,13 +236,16 @@ def test_bc_smallest_run(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def ppo_quick_run(tmp_path_factory):
-    """``ppo_sb3.py --quick`` (3 updates, checkpoints every 2): the module, its directory, its
+    """``ppo_sb3.py --quick --timings`` (3 updates, checkpoints every 2): the module, its directory, its
     printed output."""
     tmp_path = tmp_path_factory.mktemp("ppo_quick")
     ppo = load_script(ROOT / "baselines" / "ppo_sb3.py")
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
-        ppo.main(["--quick", "--n-envs", "2", "--checkpoint-every", "2", "--out", str(tmp_path)])
+        ppo.main(
+            ["--quick", "--n-envs", "2", "--checkpoint-every", "2", "--timings"]
+            + ["--out", str(tmp_path)]
+        )
     return ppo, tmp_path, printed.getvalue()
 
 
@@ -240,6 +257,8 @@ def test_ppo_sb3_quick_reports_a_return_or_no_episode(ppo_quick_run):
         out,
     ), out
     assert "nan" not in out
+    # --timings, whose wrapped methods must not reach the pickled checkpoints
+    assert re.search(r"timings per sample: env \S+ us .*; \d+ samples/s", out), out
     check_saved_network(tmp_path / "gcnet.npz", 7, 4)
     assert (tmp_path / "ppo_model.zip").exists()
     # The run's card and the checkpoint's (update 2 of 3) describe their own files.
@@ -414,6 +433,8 @@ def test_ppo_torchrl_quick_reports_a_return_or_no_episode(tmp_path, capsys):
         out,
     ), out
     assert "nan" not in out
+    # --timings, whose wrapped methods must not reach the pickled checkpoints
+    assert re.search(r"timings per sample: env \S+ us .*; \d+ samples/s", out), out
     check_saved_network(tmp_path / "gcnet.npz", 7, 4)
     card = json.loads((tmp_path / "card.json").read_text())
     assert card["method"] == "ppo" and card["training"]["algorithm"] == "TorchRL PPO"
