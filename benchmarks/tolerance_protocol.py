@@ -99,9 +99,7 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--samples must be positive and every tolerance in (0, 1)")
     integrated = args.mode == "integrated"
     kinds = tuple(
-        k
-        for k in CURRENT_PROTOCOL.kinds
-        if (k in CURRENT_PROTOCOL.integrated_kinds) == integrated
+        k for k in CURRENT_PROTOCOL.kinds if (k in CURRENT_PROTOCOL.integrated_kinds) == integrated
     )
     print(f"# {' '.join(sys.argv)}")
     print(f"# {platform.node()} {platform.machine()} python {platform.python_version()}")
@@ -110,7 +108,9 @@ def main(argv: list[str] | None = None) -> None:
         if integrated and policy == "zemzev":
             print(f"{env_id}: no shipped network to fly inside the dynamics; skipped")
             continue
-        reference, cpu0 = fly_split(env_id, policy, kinds, args.samples, args.split, None, integrated)
+        reference, cpu0 = fly_split(
+            env_id, policy, kinds, args.samples, args.split, None, integrated
+        )
         steps = sum(r.steps for r in reference.values())
         print(f"\n## {env_id}, policy {policy}, kinds {', '.join(kinds)}, {args.split} split")
         print(f"default tolerance: {cpu0:.1f} CPU s, {1e6 * cpu0 / steps:.1f} us/step")

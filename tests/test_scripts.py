@@ -242,10 +242,8 @@ def ppo_quick_run(tmp_path_factory):
     ppo = load_script(ROOT / "baselines" / "ppo_sb3.py")
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
-        ppo.main(
-            ["--quick", "--n-envs", "2", "--checkpoint-every", "2", "--timings"]
-            + ["--out", str(tmp_path)]
-        )
+        arguments = ["--quick", "--n-envs", "2", "--checkpoint-every", "2", "--timings"]
+        ppo.main([*arguments, "--out", str(tmp_path)])
     return ppo, tmp_path, printed.getvalue()
 
 
