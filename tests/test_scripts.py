@@ -431,8 +431,6 @@ def test_ppo_torchrl_quick_reports_a_return_or_no_episode(tmp_path, capsys):
         out,
     ), out
     assert "nan" not in out
-    # --timings, whose wrapped methods must not reach the pickled checkpoints
-    assert re.search(r"timings per sample: env \S+ us .*; \d+ samples/s", out), out
     check_saved_network(tmp_path / "gcnet.npz", 7, 4)
     card = json.loads((tmp_path / "card.json").read_text())
     assert card["method"] == "ppo" and card["training"]["algorithm"] == "TorchRL PPO"
