@@ -42,7 +42,7 @@ def _policy_of(env_id: str, requested: str | None) -> str:
     return "bc" if ("bc", scenario_name_of_env_id(env_id)) in available() else "zemzev"
 
 
-def fly_split(env_id, policy, kinds, samples, split, tolerance, integrated):
+def fly_split(env_id, policy, kinds, samples, split, tolerance):
     """(results by (kind, sample), CPU s) of one split flown at ``tolerance`` (None: default)."""
     env_kwargs = {} if tolerance is None else {"integrator_tolerance": tolerance}
     integrated_kinds = tuple(k for k in kinds if k in CURRENT_PROTOCOL.integrated_kinds)
@@ -108,9 +108,7 @@ def main(argv: list[str] | None = None) -> None:
         if integrated and policy == "zemzev":
             print(f"{env_id}: no shipped network to fly inside the dynamics; skipped")
             continue
-        reference, cpu0 = fly_split(
-            env_id, policy, kinds, args.samples, args.split, None, integrated
-        )
+        reference, cpu0 = fly_split(env_id, policy, kinds, args.samples, args.split, None)
         steps = sum(r.steps for r in reference.values())
         print(f"\n## {env_id}, policy {policy}, kinds {', '.join(kinds)}, {args.split} split")
         print(f"default tolerance: {cpu0:.1f} CPU s, {1e6 * cpu0 / steps:.1f} us/step")
@@ -120,9 +118,7 @@ def main(argv: list[str] | None = None) -> None:
         print("| " + " | ".join(header) + " |")
         print("|" + "---|" * len(header))
         for tolerance in args.tolerances:
-            candidate, cpu = fly_split(
-                env_id, policy, kinds, args.samples, args.split, tolerance, integrated
-            )
+            candidate, cpu = fly_split(env_id, policy, kinds, args.samples, args.split, tolerance)
             for row in compare(reference, candidate, kinds):
                 cells = [f"{tolerance:.0e}", f"{cpu:.1f}", f"{1e6 * cpu / steps:.1f}"]
                 cells += [row["kind"], str(row["episodes"]), str(row["outcomes differ"])]
