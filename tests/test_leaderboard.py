@@ -107,7 +107,7 @@ def test_a_tie_in_convergence_goes_to_the_smaller_residual(tmp_path):
     assert [r[0] for r in table_rows(md, "Aggregate over environments")] == ["1", "1", "1"]
 
 
-def test_missing_kinds_show_a_dash_and_rank_on_what_the_record_has(tmp_path):
+def test_a_missing_kind_shows_a_dash_and_counts_as_zero(tmp_path):
     directory = tmp_path / "partial"
     directory.mkdir()
     full = make_record({"IC": 8, "ZOH": 8, "OD": 8, "EX": 8}, name="full")
@@ -115,13 +115,35 @@ def test_missing_kinds_show_a_dash_and_rank_on_what_the_record_has(tmp_path):
     write_record(full, directory / "full.json")
     write_record(partial, directory / "partial.json")
     md = lb.render(lb.load_records(directory), reps=REPS)
-    assert "a record missing kinds is ranked on those it has" in md
+    assert "a kind a record lacks counting as 0" in md
     rows = table_rows(md, "SpaceGC/EarthMars-v0 (time objective)")
-    assert [r[1] for r in rows] == ["partial", "full"]  # 100 % on its two kinds beats 84 %
-    assert rows[0][6:9] == [lb.MISSING] * 3
-    # The aggregate ranks the record covering every task first.
+    # 100 % on two of five kinds is a mean of 40 %, below the full record's 84 %.
+    assert [(r[1], r[9]) for r in rows] == [("full", "84.0"), ("partial", "40.0")]
+    assert rows[1][6:9] == [lb.MISSING] * 3
     aggregate = table_rows(md, "Aggregate over environments")
-    assert [(r[1], r[3]) for r in aggregate] == [("full", "5/5"), ("partial", "2/5")]
+    # partial over the union's 5 tasks: (1, 1, 0, 0, 0), IQM mean(0, 0, 1) and mean 40 %.
+    assert [(r[1], r[3], r[4].split(" [")[0], r[5]) for r in aggregate] == [
+        ("full", "5/5", "80.0", "84.0"),
+        ("partial", "2/5", "33.3", "40.0"),
+    ]
+
+
+def test_full_coverage_at_zero_does_not_outrank_a_strong_partial_record(tmp_path):
+    # The leaderboard's own history: ZEM/ZEV flown everywhere, converging almost nowhere, was
+    # ranked above a PPO record missing one environment, whose IQM was 96.5 %.
+    directory = tmp_path / "coverage"
+    directory.mkdir()
+    nowhere = {"nominal": 0, "IC": 0, "ZOH": 0, "OD": 0, "EX": 0}
+    write_record(
+        make_record(nowhere, name="everywhere-at-zero", env_ids=ENVS), directory / "z.json"
+    )
+    write_record(make_record(name="one-env-at-100", env_ids=ENVS[:1]), directory / "p.json")
+    md = lb.render(lb.load_records(directory), reps=REPS)
+    aggregate = table_rows(md, "Aggregate over environments")
+    assert [(r[0], r[1], r[3], r[5]) for r in aggregate] == [
+        ("1", "one-env-at-100", "5/10", "50.0"),
+        ("2", "everywhere-at-zero", "10/10", "0.0"),
+    ]
 
 
 def test_the_output_is_deterministic_and_leaves_numpy_alone(records_dir, tmp_path):

@@ -11,8 +11,8 @@ and refuses, with exit status 2, one line ``spacegc-envs leaderboard: error: <fi
 split are left out (and counted in the text). The Markdown has:
 
 * per environment, a table ranked by x-convergence (converged in full state) averaged over the
-  kinds the record has for that environment (a record missing kinds is ranked on those it has;
-  the missing ones show as "—"), ties broken by the nominal optimality residual, smallest first
+  five kinds, a kind the record lacks counting as 0 (and shown as "—": a record is credited for
+  what it was flown on, so a nominal-only record cannot outrank a full one), ties broken by the nominal optimality residual, smallest first
   (a negative residual, better than the reference optimum, ranks above zero; none ranks last),
   then by policy name and file name. Reference-optimum entries (every kind's control mode
   ``reference``, nothing flown) are listed first, marked ``ref``, and not ranked. Each kind's cell is its x-convergence with the 95 % Wilson
@@ -26,9 +26,11 @@ split are left out (and counted in the text). The Markdown has:
   with replacement within that task, and the IQM of the resampled task scores recomputed; so it is
   the uncertainty from the finite Monte Carlo sample of episodes (not from training seeds). The
   nominal case is one episode, a constant column in the bootstrap. The bootstrap is seeded
-  (:data:`BOOTSTRAP_SEED`), so the same records give byte-identical Markdown. A record covering
-  fewer tasks than the records' union is aggregated on those it has and ranked after every record
-  covering more.
+  (:data:`BOOTSTRAP_SEED`), so the same records give byte-identical Markdown. Every record is
+  aggregated over the union of all records' tasks, a task it lacks scoring 0 (a constant column):
+  so the IQMs are over the same tasks and comparable, and a record is never ranked by what it was
+  not flown on (an earlier rule, aggregating each record on its own tasks and ranking fuller
+  coverage first, put a policy with an IQM of 0 above one with 96.5).
 
 The output (``--output``, else stdout) is written atomically. ``pip install
 "spacegc-envs[leaderboard]"`` installs rliable.
@@ -127,7 +129,8 @@ def environment_rows(
         if env is None:
             continue
         summary = env["summary"]
-        x = [summary[k]["converged_percent"] for k in EVALUATION_KINDS if k in summary]
+        # A kind the record lacks counts as 0: credit only for what was flown.
+        x = [summary[k]["converged_percent"] if k in summary else 0.0 for k in EVALUATION_KINDS]
         nominal = summary.get("nominal")
         residual = None if nominal is None else nominal["optimality_residual_percent_mean"]
         rows.append(
@@ -137,7 +140,7 @@ def environment_rows(
                 "samples": record["samples"],
                 "summary": summary,
                 "mean_x_percent": float(np.mean(x)),
-                "kinds": len(x),
+                "kinds": sum(k in summary for k in EVALUATION_KINDS),
                 "residual_percent": residual,
                 "reference": is_reference(env),
             }
@@ -159,7 +162,8 @@ def environment_rows(
 def _task_matrix(record: Mapping[str, Any]) -> tuple[list[tuple[str, str]], np.ndarray]:
     """The tasks (env_id, kind) of a record and its (samples x tasks) matrix of x-convergence
     indicators; the nominal case's one episode fills its column (a constant column)."""
-    tasks, columns = [], []
+    tasks: list[tuple[str, str]] = []
+    columns = []
     n = record["samples"]
     flown = [e for e in record["environments"] if not is_reference(e)]
     for env in sorted(flown, key=lambda e: _env_key(e["env_id"])):
@@ -204,18 +208,25 @@ def aggregate_rows(
     matrices, tasks_of = {}, {}
     for name, record in records:
         tasks_of[name], matrices[name] = _task_matrix(record)
-    union = {task for tasks in tasks_of.values() for task in tasks}
+    union = sorted(
+        {task for tasks in tasks_of.values() for task in tasks},
+        key=lambda task: (_env_key(task[0]), EVALUATION_KINDS.index(task[1])),
+    )
     rows = []
     for name, record in records:
         if not tasks_of[name]:  # reference-optimum entries only: nothing flown to aggregate
             continue
+        # Over the union of tasks, a missing one a constant column of zeros.
+        column = {task: matrices[name][:, i] for i, task in enumerate(tasks_of[name])}
+        missing = np.zeros(record["samples"])
+        matrix = np.stack([column.get(task, missing) for task in union], axis=1)
         # rliable's StratifiedBootstrap draws from numpy's global generator (np.random.choice),
         # whatever random_state says: seed it per record, then put the caller's state back.
         state = np.random.get_state()  # noqa: NPY002 (rliable uses the legacy global generator)
         try:
             np.random.seed(seed)  # noqa: NPY002
             points, intervals = library.get_interval_estimates(
-                {name: matrices[name]}, _iqm_of_task_scores, method="percentile", reps=reps
+                {name: matrix}, _iqm_of_task_scores, method="percentile", reps=reps
             )
         finally:
             np.random.set_state(state)  # noqa: NPY002
@@ -226,12 +237,12 @@ def aggregate_rows(
                 "tasks": len(tasks_of[name]),
                 "iqm_percent": 100.0 * float(points[name][0]),
                 "interval_percent": [100.0 * float(v) for v in intervals[name][:, 0]],
-                "mean_percent": 100.0 * float(matrices[name].mean(axis=0).mean()),
+                "mean_percent": 100.0 * float(matrix.mean(axis=0).mean()),
             }
         )
 
     def key(row):
-        return (-row["tasks"], -row["iqm_percent"])
+        return (-row["iqm_percent"], -row["mean_percent"])
 
     rows.sort(key=lambda row: (*key(row), row["policy"], row["file"]))
     for row, rank in zip(rows, _competition_ranks([key(row) for row in rows]), strict=True):
@@ -294,9 +305,8 @@ def render(
         + ". x: converged in full state (position within c_r and velocity within c_v at the "
         "event). Brackets: 95 % Wilson score intervals over the kind's episodes.",
         "",
-        "Within an environment, records rank by x-convergence averaged over the kinds they have "
-        "for it; a record missing kinds is ranked on those it has (missing kinds show as "
-        f"{MISSING}). Ties go to the smaller nominal optimality residual (a negative one, better "
+        "Within an environment, records rank by x-convergence averaged over the five kinds, a "
+        f"kind a record lacks counting as 0 (shown as {MISSING}). Ties go to the smaller nominal optimality residual (a negative one, better "
         "than the reference optimum, ranks first; none ranks last). The optimality residual is "
         "the mean over the nominal episodes converged in full state: time objective "
         "100 (t_f - t_ref) / t_ref, mass objective 100 (m_ref - m_f) / m_ref. Rows ranked "
@@ -314,9 +324,9 @@ def render(
             "Task score: a record's x-convergence fraction on one (environment, kind); aggregate: "
             "the interquartile mean (IQM) of its task scores, with rliable's 95 % stratified "
             f"percentile bootstrap interval (episodes resampled within each task; {reps} "
-            f"resamples, seed {seed}). Mean: the plain mean of the task scores. A record with "
-            f"fewer than the {union} tasks of all records is aggregated on those it has and "
-            "ranked after those with more.",
+            f"resamples, seed {seed}). Mean: the plain mean of the task scores. Every record is "
+            f"aggregated over the {union} tasks of all records, a task it lacks scoring 0; "
+            "ties in the IQM go to the higher mean.",
             "",
             "| Rank | Policy | Record | Tasks | IQM x [%] | Mean x [%] |",
             "|---:|---|---|---:|---|---:|",
