@@ -23,6 +23,13 @@ not pull the actor off (measured on Psyche: 3 such updates moved the BC network'
 from 1471 m / 20.4 m/s to 3564 m / 34.2 m/s). ``--initial-conditions IC`` trains under the case's
 IC preset, as the paper's RL does.
 
+``--control-mode zoh`` trains with the actor's actions held over each step instead (the same
+action meaning: in integrated mode the action is the network's output plus the held
+perturbation), at ``--action-interval-s`` if given: for a network that is costly to integrate
+(Earth-Mars' SIREN network: about 13 ms per integrated step). The card's nominal episode and the
+protocol still fly the network inside the dynamics for the nominal and IC kinds, and in
+zero-order hold at dt_ZOH for the others.
+
 ``--lambert-alpha-grid`` sets the training environments' Lambert arc durations (the reward's
 ``Scenario.lambert_alpha_grid``: dt_L = alpha c_v m / T_max, the best arc over the grid). With the
 paper's grid (0.05, 0.1, 0.2: arcs of 5-22 s on Psyche) the terminal penalty is dominated by the
@@ -264,9 +271,12 @@ class SyncNetworkIntoEnvs(BaseCallback):
     episodes (as SB3 logs it) and the share of the rollout's finished episodes that converged
     (within both radii), printed as it goes when ``log`` is given."""
 
-    def __init__(self, log=None, curve: list[dict] | None = None) -> None:
-        """``curve``: a resumed run's curve so far (its updates and wall time go on from it)."""
+    def __init__(self, log=None, curve: list[dict] | None = None, into_envs: bool = True) -> None:
+        """``curve``: a resumed run's curve so far (its updates and wall time go on from it);
+        ``into_envs=False`` (zero-order-hold training: the actor's actions are the controls)
+        keeps the curve only."""
         super().__init__()
+        self.into_envs = into_envs
         self.curve: list[dict] = list(curve or [])
         self.log = log
         self._finished = self._converged = 0
@@ -277,7 +287,9 @@ class SyncNetworkIntoEnvs(BaseCallback):
         return time.perf_counter() - self._start
 
     def _on_rollout_start(self) -> None:
-        self.training_env.env_method("set_network_parameters", self.model.policy.actor_parameters())
+        if self.into_envs:
+            params = self.model.policy.actor_parameters()
+            self.training_env.env_method("set_network_parameters", params)
 
     def _on_step(self) -> bool:
         for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
@@ -550,6 +562,19 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
         "paper's reward; below 1 the reward asks for a margin inside the protocol's box)",
     )
     parser.add_argument(
+        "--control-mode",
+        choices=("integrated", "zoh"),
+        default="integrated",
+        help="how the training environments fly the actor: inside the dynamics (the paper's RL) "
+        "or its action held over each step (cheap for a network that is costly to integrate)",
+    )
+    parser.add_argument(
+        "--action-interval-s",
+        type=float,
+        default=None,
+        help="the training environments' action interval in seconds (default: the scenario's)",
+    )
+    parser.add_argument(
         "--integrator-tolerance",
         type=float,
         default=None,
@@ -569,8 +594,11 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
 
 def training_env_options(args) -> dict:
     """The training environments' options beyond the defaults: the reward's arc grid and
-    velocity fraction (none: the paper's reward) and the integrator tolerance."""
+    velocity fraction (none: the paper's reward), the action interval and the integrator
+    tolerance."""
     options = {}
+    if args.action_interval_s is not None:
+        options["action_interval_s"] = args.action_interval_s
     if args.lambert_alpha_grid is not None:
         options["lambert_alpha_grid"] = tuple(args.lambert_alpha_grid)
     if args.reward_velocity_fraction is not None:
@@ -672,9 +700,8 @@ def main(argv: list[str] | None = None) -> None:
     scenario = probe.unwrapped.scenario
     n_inputs = probe.observation_space.shape[0]
     n_outputs = probe.action_space.shape[0]
-    steps_per_episode = max(
-        1, round(scenario.reference_time_of_flight_s / scenario.action_interval_s)
-    )
+    interval_s = args.action_interval_s or scenario.action_interval_s
+    steps_per_episode = max(1, round(scenario.reference_time_of_flight_s / interval_s))
     episodes_per_update = 2 if args.quick else 25
     n_steps = max(8, episodes_per_update * steps_per_episode // args.n_envs)
     if args.n_steps is not None:
@@ -693,7 +720,12 @@ def main(argv: list[str] | None = None) -> None:
         wrappers.append(get_preset(scenario_name_of_env_id(args.env), "IC").wrap)
     if n_plus_d:
         wrappers.append(RedistributionRecorder)
-    env_kwargs = {"control_mode": "integrated", "network": network, **training_env_options(args)}
+    integrated = args.control_mode == "integrated"
+    env_kwargs = {
+        "control_mode": args.control_mode,
+        **({"network": network} if integrated else {}),
+        **training_env_options(args),
+    }
     # A resumed leg draws other starts than the run's first leg did.
     env_seed = args.seed + (0 if resumed is None else len(resumed["curve"]))
     if args.vec_env == "batched":
@@ -747,7 +779,9 @@ def main(argv: list[str] | None = None) -> None:
     start = time.perf_counter()
     earlier = [] if resumed is None else resumed["curve"]
     sync = SyncNetworkIntoEnvs(
-        log=None if args.quick else lambda line: print(line, flush=True), curve=earlier
+        log=None if args.quick else lambda line: print(line, flush=True),
+        curve=earlier,
+        into_envs=integrated,
     )
     callbacks = [sync] if n_plus_d_callback is None else [sync, n_plus_d_callback]
     if args.critic_warmup > 0:

@@ -21,6 +21,7 @@ import shutil
 import sys
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -287,6 +288,34 @@ def test_ppo_sb3_quick_reports_a_return_or_no_episode(ppo_quick_run):
     assert card["selection"]["split"] == "dev" and "IC" in card["selection"]["chosen_dev_score"]
     with pytest.raises(ValueError, match="is a 'ppo' card, not 'bc'"):
         ppo.bc.ship(checkpoint_card, method="bc", target=shipped)
+
+
+def test_ppo_sb3_trains_in_zero_order_hold_at_the_interval_given(tmp_path, capsys, monkeypatch):
+    ppo = load_script(ROOT / "baselines" / "ppo_sb3.py")
+    made = []
+    make = gym.make
+
+    def recording_make(env_id, **kwargs):
+        made.append(kwargs)
+        return make(env_id, **kwargs)
+
+    monkeypatch.setattr(ppo.gym, "make", recording_make)
+    arguments = ["--quick", "--n-envs", "2", "--vec-env", "dummy", "--control-mode", "zoh"]
+    ppo.main([*arguments, "--action-interval-s", "20", "--init", "bc", "--out", str(tmp_path)])
+    assert "nan" not in capsys.readouterr().out
+    # The two training lanes; the card's nominal flight comes after them.
+    lanes = [k for k in made if "action_interval_s" in k]
+    assert len(lanes) == 2
+    assert all(k["control_mode"] == "zoh" and "network" not in k for k in lanes)
+    assert all(k["action_interval_s"] == 20 for k in lanes)
+    card = json.loads((tmp_path / "card.json").read_text())
+    assert card["recipe"]["control_mode"] == "zoh"
+    # Quick: 2 episodes of about t_ref / 20 s steps over the 2 lanes, per update.
+    scenario = gym.make("SpaceGC/Psyche-v0").unwrapped.scenario
+    per_update = 2 * round(scenario.reference_time_of_flight_s / 20) // 2 * 2
+    assert card["training"]["samples_seen"] == 3 * per_update
+    # The card still flies the network inside the dynamics.
+    assert card["nominal"]["control_mode"] == "integrated"
 
 
 def test_a_run_resumed_goes_on_from_where_it_stopped(ppo_quick_run, tmp_path):
