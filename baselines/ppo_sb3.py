@@ -93,8 +93,13 @@ import spacegc_envs  # noqa: F401  (registration)
 from spacegc_envs.gcnet import GCNet, load_gcnet, save_gcnet
 from spacegc_envs.integrations.sb3_n_plus_d import sb3_n_plus_d
 from spacegc_envs.integrations.sb3_vec_env import batched_sb3_vec_env
+from spacegc_envs.scenarios import get_scenario
 from spacegc_envs.wrappers import RedistributionRecorder
-from spacegc_envs.wrappers.presets import get_preset, scenario_name_of_env_id
+from spacegc_envs.wrappers.presets import (
+    UNCERTAINTY_KINDS,
+    get_presets,
+    scenario_name_of_env_id,
+)
 
 
 class GCNetActorCriticPolicy(ActorCriticPolicy):
@@ -538,6 +543,16 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
         help="train from the nominal start or under the case's IC preset (the paper's RL)",
     )
     parser.add_argument(
+        "--training-errors",
+        nargs="+",
+        choices=("ZOH", "OD", "EX"),
+        default=(),
+        metavar="KIND",
+        help="also train under these kinds' presets (ZOH: missed thrust, whose probability is "
+        "per step at dt_ZOH, so it needs --action-interval-s dt_ZOH; OD: observation errors, "
+        "which need --control-mode zoh; EX: thrust-execution errors)",
+    )
+    parser.add_argument(
         "--log-std-init", type=float, default=math.log(0.1), help="initial log std (paper: ln 0.1)"
     )
     parser.add_argument("--lr", type=float, default=3e-4, help="learning rate (paper: 3e-4)")
@@ -590,6 +605,28 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-wall-s", type=float, default=None, help="stop after this many seconds of training"
     )
+
+
+def uncertainty_wrappers(args) -> list:
+    """The training lanes' uncertainty wrappers: the IC preset (``--initial-conditions IC``) and
+    the presets of ``--training-errors``, in the protocol's kind order; refuses a kind whose
+    preset would not mean in training what it means in the protocol."""
+    scenario = scenario_name_of_env_id(args.env)
+    presets = get_presets(scenario)
+    kinds = (["IC"] if args.initial_conditions == "IC" else []) + list(args.training_errors)
+    if "OD" in kinds and args.control_mode != "zoh":
+        raise SystemExit(
+            "--training-errors OD needs --control-mode zoh: in integrated mode the network "
+            "inside the dynamics reads the true state"
+        )
+    interval_s = args.action_interval_s or get_scenario(scenario).action_interval_s
+    if "ZOH" in kinds and not math.isclose(interval_s, presets.evaluation_action_interval_s):
+        raise SystemExit(
+            f"--training-errors ZOH: the preset's outage probability is per step of "
+            f"{presets.evaluation_action_interval_s:g} s (dt_ZOH), not of {interval_s:g} s; give "
+            f"--action-interval-s {presets.evaluation_action_interval_s:g}"
+        )
+    return [presets.of_kind(kind).wrap for kind in UNCERTAINTY_KINDS if kind in kinds]
 
 
 def training_env_options(args) -> dict:
@@ -715,9 +752,7 @@ def main(argv: list[str] | None = None) -> None:
     n_plus_d = args.reward == "n+d"
     actor = load_actor(args.init, args.env, n_inputs, n_outputs)
     network = GCNet.for_rl(n_inputs, n_outputs) if actor is None else actor[0]
-    wrappers = []
-    if args.initial_conditions == "IC":
-        wrappers.append(get_preset(scenario_name_of_env_id(args.env), "IC").wrap)
+    wrappers = uncertainty_wrappers(args)
     if n_plus_d:
         wrappers.append(RedistributionRecorder)
     integrated = args.control_mode == "integrated"

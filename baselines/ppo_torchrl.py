@@ -31,7 +31,9 @@ The lanes are one heyoka batch integrator (``gymnasium.make_vec``, wrapped by To
 being trained and only the exploration perturbation is held over each step. Sampled actions are
 clipped to the action box on the way to the environment (the stored action and its
 log-probability stay unclipped, as in SB3). ``--initial-conditions IC`` draws every episode's
-start from the case's IC preset, as the paper's RL does.
+start from the case's IC preset, as the paper's RL does. ``--control-mode zoh`` (and
+``--action-interval-s``) hold the sampled actions over each step instead, as in
+``ppo_sb3.py``.
 
 Writes ``gcnet.npz`` with its model card ``card.json`` (method "ppo"), ``curve.json`` (the format
 of ``baselines/ppo_sb3.py``'s, for ``baselines/learning_curves.py``) and, with
@@ -72,6 +74,7 @@ from ppo_sb3 import (
     curve_point,
     load_actor,
     training_env_options,
+    uncertainty_wrappers,
 )
 
 import spacegc_envs  # noqa: F401  (registration)
@@ -184,15 +187,20 @@ def make_env(
     initial_conditions: str,
     gamma: float,
     scenario_options: dict | None = None,
+    control_mode: str = "integrated",
+    lane_wrappers: list | None = None,
 ):
+    """The TorchRL environment on ``n_envs`` batched lanes; ``lane_wrappers`` (default: the IC
+    preset's when ``initial_conditions`` is "IC") go on each lane."""
     warnings.filterwarnings("ignore", message="Support of VecNormV2 for containers")
-    lane_wrappers = []
-    if initial_conditions == "IC":
-        lane_wrappers.append(get_preset(scenario_name_of_env_id(env_id), "IC").wrap)
+    if lane_wrappers is None:
+        lane_wrappers = []
+        if initial_conditions == "IC":
+            lane_wrappers.append(get_preset(scenario_name_of_env_id(env_id), "IC").wrap)
     vector = gym.make_vec(
         env_id,
         num_envs=n_envs,
-        control_mode="integrated",
+        control_mode=control_mode,
         autoreset_mode=AutoresetMode.DISABLED,  # TorchRL resets finished lanes itself
         lane_wrappers=lane_wrappers,
         **(scenario_options or {}),
@@ -242,6 +250,8 @@ def train(args, network: GCNet, flat, card: PolicyCard | None = None, log=print)
         args.initial_conditions,
         args.gamma,
         training_env_options(args),
+        args.control_mode,
+        uncertainty_wrappers(args),
     )
     scenario = vector.envs[0].unwrapped.scenario
     n_actions = env.action_spec.shape[-1]
@@ -262,7 +272,8 @@ def train(args, network: GCNet, flat, card: PolicyCard | None = None, log=print)
 
     def sync_weights_into_envs() -> None:
         synced.append(flat_parameters(mean_network))
-        vector.call("set_network_parameters", synced[-1])
+        if args.control_mode == "integrated":  # in zero-order hold the actions are the controls
+            vector.call("set_network_parameters", synced[-1])
 
     collector = Collector(
         env,

@@ -9,6 +9,7 @@ well under a minute.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import hashlib
 import importlib.util
@@ -318,6 +319,41 @@ def test_ppo_sb3_trains_in_zero_order_hold_at_the_interval_given(tmp_path, capsy
     assert card["nominal"]["control_mode"] == "integrated"
 
 
+def test_ppo_training_errors_wrap_the_lanes_or_are_refused_with_the_reason():
+    ppo = load_script(ROOT / "baselines" / "ppo_sb3.py")
+    parser = argparse.ArgumentParser()
+    ppo.add_recipe_arguments(parser)
+    parser.add_argument("--env", default="SpaceGC/67P-v0")
+
+    def wrappers(*argv):
+        return ppo.uncertainty_wrappers(parser.parse_args(list(argv)))
+
+    # In the protocol's kind order, whatever the order given.
+    chosen = wrappers(
+        "--initial-conditions",
+        "IC",
+        "--control-mode",
+        "zoh",
+        "--action-interval-s",
+        "60",
+        "--training-errors",
+        "EX",
+        "OD",
+        "ZOH",
+    )
+    assert [type(w.__self__).__name__ for w in chosen] == [
+        "InitialConditionPreset",
+        "MissedThrustPreset",
+        "OrbitDeterminationPreset",
+        "ThrustExecutionPreset",
+    ]
+    assert wrappers() == []
+    with pytest.raises(SystemExit, match="OD needs --control-mode zoh"):
+        wrappers("--training-errors", "OD")
+    with pytest.raises(SystemExit, match=r"per step of 60 s .* --action-interval-s 60"):
+        wrappers("--training-errors", "ZOH")
+
+
 def test_a_run_resumed_goes_on_from_where_it_stopped(ppo_quick_run, tmp_path):
     ppo, run, _ = ppo_quick_run
     first = json.loads((run / "card.json").read_text())
@@ -466,6 +502,24 @@ def test_ppo_torchrl_quick_reports_a_return_or_no_episode(tmp_path, capsys):
     assert card["training"]["updates"] == 3
     assert (tmp_path / "checkpoints" / "update_00002.json").is_file()
     assert len(json.loads((tmp_path / "curve.json").read_text())) == 3
+
+
+def test_ppo_torchrl_trains_in_zero_order_hold(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("torchrl")
+    ppo = load_script(ROOT / "baselines" / "ppo_torchrl.py")
+    made = []
+    make_vec = gym.make_vec
+
+    def recording_make_vec(env_id, **kwargs):
+        made.append(kwargs)
+        return make_vec(env_id, **kwargs)
+
+    monkeypatch.setattr(ppo.gym, "make_vec", recording_make_vec)
+    arguments = ["--quick", "--n-envs", "2", "--control-mode", "zoh", "--action-interval-s", "20"]
+    ppo.main([*arguments, "--out", str(tmp_path)])
+    assert "nan" not in capsys.readouterr().out
+    assert [(k["control_mode"], k["action_interval_s"]) for k in made] == [("zoh", 20.0)]
+    check_saved_network(tmp_path / "gcnet.npz", 7, 4)
 
 
 def test_render_speed_table(capsys):
