@@ -191,17 +191,42 @@ def test_cli_quick(tmp_path, capsys):
 
     parser = argparse.ArgumentParser()
     generate_cli.add_arguments(parser)
+    plot = ["--plot", str(tmp_path / "d.png")]
     args = parser.parse_args(
-        ["psyche", "--out", str(tmp_path / "d"), "--count", "5", "--no-progress"]
+        ["psyche", "--out", str(tmp_path / "d"), "--count", "5", "--no-progress", *plot]
     )
     assert generate_cli.run(args) == 0
+    assert (tmp_path / "d.png").read_bytes()[:4] == b"\x89PNG"
     manifest = read_manifest(tmp_path / "d")
     assert len(manifest["bundles"]) == 7
     assert sum(c["rows"] for c in manifest["chunks"]) == 35
-    assert "35 trajectories" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "35 trajectories" in printed and f"wrote {tmp_path / 'd.png'}" in printed
     args = parser.parse_args(["psyche", "--out", str(tmp_path / "e"), "--count", "0"])
     with pytest.raises(ValueError, match="--count"):
         generate_cli.run(args)
+
+
+def test_the_bundle_figure_draws_every_bundle_and_the_starts_in_the_box(psyche_dataset, tmp_path):
+    pytest.importorskip("matplotlib")
+    from spacegc_envs.expert.bgoe_plot import dataset_figure, plot_dataset
+
+    out, manifest = psyche_dataset
+    figure = dataset_figure(out, per_bundle=7)
+    starts, controls = figure.axes[2:4]
+    # 7 drawn of each of the two bundles (30 and 20 rows): 14 throttle curves, 14 starts.
+    assert len(controls.lines) == 14
+    points = np.concatenate([line.get_xydata() for line in starts.lines[:-1]])
+    assert points.shape == (14, 2)
+    box, frame = manifest["box"]["dr"] * manifest["units"]["length_m"], starts.lines[-1]
+    assert np.abs(frame.get_xydata()).max() == pytest.approx(box)  # in metres for Psyche
+    assert np.abs(points).max() <= box
+    labels = [text.get_text() for text in figure.legends[0].get_texts()]
+    assert (
+        "0: perturbation 5e-05, T x 1" in labels and "1: perturbation 0.0001, T x 1.001" in labels
+    )
+    path = plot_dataset(out, tmp_path / "bundles.png", per_bundle=3)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_a_generated_time_optimal_trajectory_is_the_optimum_from_its_start():

@@ -4,7 +4,8 @@ Example: ``spacegc-envs generate psyche --out data/psyche --quick`` (a few hundr
 per bundle, seconds); without ``--quick`` the paper's bundle sizes (minutes to hours).
 ``--format minari`` also writes the dataset as a Minari dataset (``--dataset-id``, default
 ``spacegc/<scenario>-bgoe-v0``), in the environment's conventions: see
-:mod:`spacegc_envs.expert.minari_export`.
+:mod:`spacegc_envs.expert.minari_export`. ``--plot PNG`` draws the bundles
+(:mod:`spacegc_envs.expert.bgoe_plot`).
 """
 
 from __future__ import annotations
@@ -56,6 +57,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "conventions) for offline-RL and imitation libraries",
     )
     parser.add_argument(
+        "--plot",
+        default=None,
+        metavar="PNG",
+        help="also draw the bundles (trajectories and controls) into this PNG",
+    )
+    parser.add_argument(
         "--dataset-id",
         default=None,
         help="Minari dataset id, (namespace/)name-v(version) (default spacegc/<scenario>-bgoe-v0)",
@@ -103,6 +110,10 @@ def run(args: argparse.Namespace) -> int:
             f"  bundle perturbation {b['perturbation']:g}, tf x {b['tf_factor']:g}: "
             f"{b['accepted']} kept; {100 * rate:.1f} % of {b['attempted']} candidates qualified"
         )
+    if args.plot:
+        from spacegc_envs.expert.bgoe_plot import plot_dataset
+
+        print(f"wrote {plot_dataset(args.out, args.plot)}")
     if args.format == "minari":
         from spacegc_envs.expert.minari_export import export
 
