@@ -291,16 +291,22 @@ def test_ppo_sb3_quick_reports_a_return_or_no_episode(ppo_quick_run):
         ppo.bc.ship(checkpoint_card, method="bc", target=shipped)
 
 
+def record_env_options(monkeypatch, maker: str) -> list[dict]:
+    """The keyword options of every ``gymnasium.<maker>`` call from now on, in order."""
+    made: list[dict] = []
+    original = getattr(gym, maker)
+
+    def recording(env_id, **kwargs):
+        made.append(kwargs)
+        return original(env_id, **kwargs)
+
+    monkeypatch.setattr(gym, maker, recording)
+    return made
+
+
 def test_ppo_sb3_trains_in_zero_order_hold_at_the_interval_given(tmp_path, capsys, monkeypatch):
     ppo = load_script(ROOT / "baselines" / "ppo_sb3.py")
-    made = []
-    make = gym.make
-
-    def recording_make(env_id, **kwargs):
-        made.append(kwargs)
-        return make(env_id, **kwargs)
-
-    monkeypatch.setattr(ppo.gym, "make", recording_make)
+    made = record_env_options(monkeypatch, "make")
     arguments = ["--quick", "--n-envs", "2", "--vec-env", "dummy", "--control-mode", "zoh"]
     ppo.main([*arguments, "--action-interval-s", "20", "--init", "bc", "--out", str(tmp_path)])
     assert "nan" not in capsys.readouterr().out
@@ -507,14 +513,7 @@ def test_ppo_torchrl_quick_reports_a_return_or_no_episode(tmp_path, capsys):
 def test_ppo_torchrl_trains_in_zero_order_hold(tmp_path, capsys, monkeypatch):
     pytest.importorskip("torchrl")
     ppo = load_script(ROOT / "baselines" / "ppo_torchrl.py")
-    made = []
-    make_vec = gym.make_vec
-
-    def recording_make_vec(env_id, **kwargs):
-        made.append(kwargs)
-        return make_vec(env_id, **kwargs)
-
-    monkeypatch.setattr(ppo.gym, "make_vec", recording_make_vec)
+    made = record_env_options(monkeypatch, "make_vec")
     arguments = ["--quick", "--n-envs", "2", "--control-mode", "zoh", "--action-interval-s", "20"]
     ppo.main([*arguments, "--out", str(tmp_path)])
     assert "nan" not in capsys.readouterr().out
