@@ -79,7 +79,6 @@ from ppo_sb3 import (
 
 import spacegc_envs  # noqa: F401  (registration)
 from spacegc_envs.gcnet import GCNet, flat_parameters
-from spacegc_envs.wrappers.presets import get_preset, scenario_name_of_env_id
 
 
 class ClipActionToBox(Transform):
@@ -184,19 +183,14 @@ def make_env(
     env_id: str,
     n_envs: int,
     seed: int,
-    initial_conditions: str,
+    lane_wrappers: list,
     gamma: float,
     scenario_options: dict | None = None,
     control_mode: str = "integrated",
-    lane_wrappers: list | None = None,
 ):
-    """The TorchRL environment on ``n_envs`` batched lanes; ``lane_wrappers`` (default: the IC
-    preset's when ``initial_conditions`` is "IC") go on each lane."""
+    """The TorchRL environment on ``n_envs`` batched lanes, ``lane_wrappers`` on each lane
+    (``ppo_sb3.uncertainty_wrappers``: the recipe's IC and other uncertainty presets)."""
     warnings.filterwarnings("ignore", message="Support of VecNormV2 for containers")
-    if lane_wrappers is None:
-        lane_wrappers = []
-        if initial_conditions == "IC":
-            lane_wrappers.append(get_preset(scenario_name_of_env_id(env_id), "IC").wrap)
     vector = gym.make_vec(
         env_id,
         num_envs=n_envs,
@@ -247,11 +241,10 @@ def train(args, network: GCNet, flat, card: PolicyCard | None = None, log=print)
         args.env,
         args.n_envs,
         args.seed,
-        args.initial_conditions,
+        uncertainty_wrappers(args),
         args.gamma,
         training_env_options(args),
         args.control_mode,
-        uncertainty_wrappers(args),
     )
     scenario = vector.envs[0].unwrapped.scenario
     n_actions = env.action_spec.shape[-1]

@@ -59,7 +59,7 @@ def load_torchrl_baseline():
 
 def test_torchrl_actor_mean_is_the_integrated_network():
     baseline = load_torchrl_baseline()
-    env, vector, _ = baseline.make_env("SpaceGC/EarthMars-v0", 2, 0, "nominal", 0.99)
+    env, vector, _ = baseline.make_env("SpaceGC/EarthMars-v0", 2, 0, [], 0.99)
     network = GCNet.for_rl(7, 4)
     mean_network, actor, _ = baseline.make_agent(network, None, 4, env.action_spec, 0.1)
     vector.call("set_network_parameters", baseline.flat_parameters(mean_network))

@@ -140,7 +140,6 @@ def environment_rows(
                 "samples": record["samples"],
                 "summary": summary,
                 "mean_x_percent": float(np.mean(x)),
-                "kinds": sum(k in summary for k in EVALUATION_KINDS),
                 "residual_percent": residual,
                 "reference": is_reference(env),
             }
@@ -162,8 +161,7 @@ def environment_rows(
 def _task_matrix(record: Mapping[str, Any]) -> tuple[list[tuple[str, str]], np.ndarray]:
     """The tasks (env_id, kind) of a record and its (samples x tasks) matrix of x-convergence
     indicators; the nominal case's one episode fills its column (a constant column)."""
-    tasks: list[tuple[str, str]] = []
-    columns = []
+    tasks, columns = [], []
     n = record["samples"]
     flown = [e for e in record["environments"] if not is_reference(e)]
     for env in sorted(flown, key=lambda e: _env_key(e["env_id"])):
@@ -306,8 +304,9 @@ def render(
         "event). Brackets: 95 % Wilson score intervals over the kind's episodes.",
         "",
         "Within an environment, records rank by x-convergence averaged over the five kinds, a "
-        f"kind a record lacks counting as 0 (shown as {MISSING}). Ties go to the smaller nominal optimality residual (a negative one, better "
-        "than the reference optimum, ranks first; none ranks last). The optimality residual is "
+        f"kind a record lacks counting as 0 (shown as {MISSING}). Ties go to the smaller nominal "
+        "optimality residual (a negative one, better than the reference optimum, ranks first; "
+        "none ranks last). The optimality residual is "
         "the mean over the nominal episodes converged in full state: time objective "
         "100 (t_f - t_ref) / t_ref, mass objective 100 (m_ref - m_f) / m_ref. Rows ranked "
         f"{REFERENCE_RANK!r} are reference-optimum entries (control mode reference: the stored "

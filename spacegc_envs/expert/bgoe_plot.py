@@ -81,6 +81,9 @@ def dataset_figure(directory: str | Path, per_bundle: int = DEFAULT_PER_BUNDLE):
         scenario_surface(scenario),
         arrival_time=nominal_tof,
     )
+    # Each sample's share of its trajectory's time of flight (jittered datasets are not evenly
+    # sampled, so it comes from the stored times, not from the sample index).
+    elapsed_fraction = 1.0 - arrays["time_to_go"] / arrays["time_of_flight"][:, None]
     palette = colormaps["viridis"]
     reports = manifest["bundles"]
     for index, report in enumerate(reports):
@@ -100,14 +103,13 @@ def dataset_figure(directory: str | Path, per_bundle: int = DEFAULT_PER_BUNDLE):
             alpha=0.7,
             scene=False,
         )
-        fraction = np.linspace(0.0, 1.0, arrays["state"].shape[1])
         for i in mine:
             if fuel:
                 control = arrays["throttle"][i]
             else:
                 direction = arrays["direction"][i]
                 control = np.degrees(np.unwrap(np.arctan2(direction[:, 1], direction[:, 0])))
-            control_axes.plot(fraction, control, lw=0.6, alpha=0.6, color=color)
+            control_axes.plot(elapsed_fraction[i], control, lw=0.6, alpha=0.6, color=color)
         starts_m = arrays["initial_state"][mine, :3] * manifest["units"]["length_m"]
         offsets = (starts_m - nominal_start_m) / box_scale_m
         start_axes.plot(offsets[:, 0], offsets[:, 1], "o", ms=3, color=color, alpha=0.8)
