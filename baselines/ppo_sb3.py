@@ -65,6 +65,7 @@ resumable state, so a run stopped from outside or by an error goes on from its l
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import math
@@ -553,6 +554,15 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
         "which need --control-mode zoh; EX: thrust-execution errors)",
     )
     parser.add_argument(
+        "--od-error-scale",
+        type=float,
+        default=1.0,
+        metavar="F",
+        help="with --training-errors OD: train on the OD preset's position and velocity errors "
+        "times F (a curriculum: 67P's shipped network loses every landing to 0.1 m/s velocity "
+        "errors and 19 of 20 to 0.02 m/s; the protocol always flies the preset's own)",
+    )
+    parser.add_argument(
         "--log-std-init", type=float, default=math.log(0.1), help="initial log std (paper: ln 0.1)"
     )
     parser.add_argument("--lr", type=float, default=3e-4, help="learning rate (paper: 3e-4)")
@@ -626,7 +636,19 @@ def uncertainty_wrappers(args) -> list:
             f"{presets.evaluation_action_interval_s:g} s (dt_ZOH), not of {interval_s:g} s; give "
             f"--action-interval-s {presets.evaluation_action_interval_s:g}"
         )
-    return [presets.of_kind(kind).wrap for kind in UNCERTAINTY_KINDS if kind in kinds]
+    if not (math.isfinite(args.od_error_scale) and args.od_error_scale > 0):
+        raise SystemExit(f"--od-error-scale must be a positive number, got {args.od_error_scale}")
+    if args.od_error_scale != 1.0 and "OD" not in kinds:
+        raise SystemExit("--od-error-scale scales the OD preset: give --training-errors OD too")
+    chosen = {kind: presets.of_kind(kind) for kind in UNCERTAINTY_KINDS if kind in kinds}
+    if "OD" in chosen:
+        od = chosen["OD"]
+        chosen["OD"] = dataclasses.replace(
+            od,
+            position_error_m=od.position_error_m * args.od_error_scale,
+            velocity_error_m_s=od.velocity_error_m_s * args.od_error_scale,
+        )
+    return [preset.wrap for preset in chosen.values()]
 
 
 def training_env_options(args) -> dict:

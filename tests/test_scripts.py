@@ -359,6 +359,20 @@ def test_ppo_training_errors_wrap_the_lanes_or_are_refused_with_the_reason():
     with pytest.raises(SystemExit, match=r"per step of 60 s .* --action-interval-s 60"):
         wrappers("--training-errors", "ZOH")
 
+    # The OD curriculum scales the preset's errors, and only with OD among the kinds.
+    od = ["--control-mode", "zoh", "--training-errors", "OD"]
+    (scaled,) = wrappers(*od, "--od-error-scale", "0.2")
+    (preset,) = wrappers(*od)
+    assert scaled.__self__.velocity_error_m_s == pytest.approx(
+        0.2 * preset.__self__.velocity_error_m_s
+    )
+    assert scaled.__self__.position_error_m == pytest.approx(0.2 * preset.__self__.position_error_m)
+    assert scaled.__self__.period_s == preset.__self__.period_s
+    with pytest.raises(SystemExit, match="give --training-errors OD too"):
+        wrappers("--od-error-scale", "0.5")
+    with pytest.raises(SystemExit, match="positive number, got -1"):
+        wrappers(*od, "--od-error-scale", "-1")
+
 
 def test_a_run_resumed_goes_on_from_where_it_stopped(ppo_quick_run, tmp_path):
     ppo, run, _ = ppo_quick_run
