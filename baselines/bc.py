@@ -108,11 +108,18 @@ def load_recipe(source: str | Path) -> dict:
             float(b["tf_factor"]),
             int(b["count"]),
             float(b.get("initial_mass_fraction", 1.0)),
+            None if b.get("start_box_fraction") is None else float(b["start_box_fraction"]),
         )
         for b in data["bundles"]
     ]
     for b in data["bundles"]:
-        unknown = set(b) - {"perturbation", "tf_factor", "count", "initial_mass_fraction"}
+        unknown = set(b) - {
+            "perturbation",
+            "tf_factor",
+            "count",
+            "initial_mass_fraction",
+            "start_box_fraction",
+        }
         if unknown:
             raise ValueError(f"{path}: unknown bundle keys {sorted(unknown)}")
     if not bundles:

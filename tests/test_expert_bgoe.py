@@ -243,3 +243,66 @@ def test_a_generated_time_optimal_trajectory_is_the_optimum_from_its_start():
     assert result.success
     assert abs(result.tf - duration) < 1e-7  # the generated time of flight is the minimum
     np.testing.assert_allclose(result.final[6:], lam[i], rtol=1e-5)
+
+
+def test_box_filling_bundles_spread_the_starts_over_the_whole_box():
+    """Random costate perturbations put the starts on a thin sheet of the initial-condition box;
+    a box-filling bundle aims them uniformly (mass included) and solves for the final costates
+    and final mass. Its trajectories are extremals (H constant, l_m(tf) = 0) that end at the
+    target with their own final mass, and the optimum from a start is the stored trajectory."""
+    generator = Generator("earth_mars")
+    rng = np.random.default_rng(0)
+    sheet = generator.in_box(
+        generator.integrate(
+            generator.perturbed_final_costates(2e-5, 96, rng), generator.solution.time_of_flight
+        )[0]
+    )
+    random_parts = [a for a, _ in generator.bundle(Bundle(2e-5, 1.0, 64), rng)]
+    filling_parts = [
+        a for a, _ in generator.bundle(Bundle(0.0, 1.0, 64, start_box_fraction=1.0), rng)
+    ]
+    assert sheet.any()
+    dr, dv = generator.box
+    half = np.array([dr] * 3 + [dv] * 3)
+
+    def spread(parts):
+        starts = np.concatenate([p["initial_state"] for p in parts])
+        z = (starts[:, :6] - generator.problem.x0[:6]) / half
+        return np.linalg.svd(z - z.mean(0), compute_uv=False) / np.sqrt(len(z)), starts
+
+    random_spread, _ = spread(random_parts)
+    filling_spread, starts = spread(filling_parts)
+    assert len(starts) == 64
+    # Uniform in a box of half-width 1: 0.577 per direction. The sheet's thinnest directions
+    # are two orders of magnitude below; the filled box's are all near uniform.
+    assert random_spread.min() < 0.02
+    assert filling_spread.min() > 0.35
+    # Earth-Mars draws no mass error: every start has the nominal initial mass.
+    np.testing.assert_allclose(starts[:, 6], generator.problem.x0[6], atol=1e-6)
+    arrays = {k: np.concatenate([p[k] for p in filling_parts]) for k in filling_parts[0]}
+    assert np.all(arrays["hamiltonian_spread"] < 1e-9)
+    np.testing.assert_array_equal(arrays["final_costates"][:, 6], 0.0)
+    np.testing.assert_allclose(
+        arrays["final_state"][:, :6], np.tile(generator.solution.final_state[:6], (64, 1))
+    )
+    assert np.ptp(arrays["final_state"][:, 6]) > 1e-4  # each its own final mass
+    # The stored trajectory is the optimum from its start: shooting from it returns its costates.
+    solution = generator.solution
+    k = int(np.argmax(np.abs(starts[:, 3] - generator.problem.x0[3])))
+    shooter = Shooter(solution.problem, initial_state=starts[k])
+    result = shooter.solve(
+        solution.initial_costates / shooter.scale,
+        solution.epsilon,
+        float(arrays["time_of_flight"][k]),
+        tol=1e-9,
+    )
+    assert result.success
+    np.testing.assert_allclose(result.final[7:13], arrays["final_costates"][k, :6], rtol=1e-4)
+    assert abs(result.final_mass - arrays["final_state"][k, 6]) < 1e-6
+
+
+def test_box_filling_needs_a_mass_case_and_a_positive_fraction():
+    with pytest.raises(ValueError, match="start_box_fraction"):
+        Bundle(0.0, 1.0, 10, start_box_fraction=0.0)
+    with pytest.raises(ValueError, match="no mass"):
+        Generator("gtoc11").box_filling_parameters(1.0, 4, 1.0, np.random.default_rng(0))

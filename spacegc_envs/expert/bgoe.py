@@ -36,7 +36,8 @@ allow_pickle=False)``):
   the optimal throttle follows: full thrust where S < 0; absent from datasets written before
   it was added), ``direction`` (N, S, 3) float32 (unit thrust direction), ``time_to_go`` (N, S) float32
   (non-dimensional), ``bundle`` (N,) int16, and in float64 for exact reproduction:
-  ``initial_state`` (N, n), ``final_costates`` (N, n), ``time_of_flight`` (N,),
+  ``initial_state`` (N, n), ``final_costates`` (N, n), ``final_state`` (N, n) (the nominal
+  final state, or a box-filling bundle's with its own final mass), ``time_of_flight`` (N,),
   ``hamiltonian`` (N,) (its mean along the trajectory) and ``hamiltonian_spread`` (N,) (max - min).
 """
 
@@ -97,8 +98,18 @@ class Bundle:
     tf_factor: float
     count: int
     initial_mass_fraction: float = 1.0
+    # None: random final-costate perturbations of relative size ``perturbation``. A number f:
+    # starts aimed uniformly at f x the initial-condition box (position, velocity and mass), the
+    # final costates and final mass solved for them (:meth:`Generator.box_filling_parameters`).
+    start_box_fraction: float | None = None
 
     def __post_init__(self) -> None:
+        if self.start_box_fraction is not None and not (
+            math.isfinite(self.start_box_fraction) and self.start_box_fraction > 0
+        ):
+            raise ValueError(
+                f"start_box_fraction must be None or > 0, got {self.start_box_fraction!r}"
+            )
         if not (
             math.isfinite(self.initial_mass_fraction) and 0.5 <= self.initial_mass_fraction <= 2
         ):
@@ -183,6 +194,14 @@ def nominal_at_initial_mass(
         method=solution.method + f", then continuation in m0 to {mass_fraction:g} m0",
         initial_state=start,
     )
+
+
+# The initial-mass error of the environments (same table), a fraction of m0 (no mass: None).
+IC_MASS_FRACTION = {"gtoc11": None, "earth_mars": 0.0, "psyche": 0.10, "67p": 0.05}
+# The box-filling bundles' continuation: stages from the nominal start to the aimed ones, and
+# Broyden iterations per stage (each one backward integration of all starts).
+BOX_FILLING_STAGES = 20
+BOX_FILLING_ITERATIONS = 2
 
 
 def ic_box(problem: Problem) -> tuple[float, float]:
@@ -286,9 +305,12 @@ class Generator:
         final_costates: np.ndarray,
         duration: float,
         times: np.ndarray | None = None,
+        final_states: np.ndarray | None = None,
     ):
         """Backward integration of len(final_costates) extremals over ``duration``, sampled at
-        ``times`` ((count, samples) increasing, ending at tf; default: the even grid).
+        ``times`` ((count, samples) increasing, ending at tf; default: the even grid), from the
+        nominal final state or from ``final_states`` ((count, n): a box-filling bundle's final
+        masses).
 
         Returns (z (count, samples, 2n) in increasing time, ok (count,) bool).
         """
@@ -307,7 +329,13 @@ class Generator:
         lam[:count] = final_costates
         lam[count:] = final_costates[(count - 1) // B * B]
         initial = np.empty((padded // B, 2 * n, B))
-        initial[:, :n, :] = self.solution.final_state[None, :, None]
+        if final_states is None:
+            initial[:, :n, :] = self.solution.final_state[None, :, None]
+        else:
+            finals = np.empty((padded, n))
+            finals[:count] = final_states
+            finals[count:] = final_states[(count - 1) // B * B]
+            initial[:, :n, :] = finals.reshape(padded // B, B, n).transpose(0, 2, 1)
         initial[:, n:, :] = lam.reshape(padded // B, B, n).transpose(0, 2, 1)
         timeout = hy.taylor_outcome.time_limit
         start_times = np.full(B, tf)
@@ -330,6 +358,88 @@ class Generator:
             out[start : start + lanes] = np.moveaxis(values[::-1, :, :lanes], 2, 0)
         ok &= np.all(np.isfinite(out), axis=(1, 2))
         return out, ok
+
+    def box_filling_parameters(
+        self, fraction: float, count: int, duration: float, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(final_costates, final_states), each (count, n), of extremals whose starts are aimed
+        at ``count`` points drawn uniformly in ``fraction`` x the initial-condition box.
+
+        Random costate perturbations put the starts on a thin sheet of the box: the backward map
+        from final costates to starts stretches a few directions by orders of magnitude more
+        than the others (measured: Earth-Mars' starts in the box have singular values 0.58,
+        0.34, 0.04, 0.02, 0.01, 0.005 box half-widths against 0.58 each for a uniform fill; a
+        uniform draw lies 0.96 half-widths from the nearest start, 0.31 for as many uniform
+        points). Here the unknowns are the final position and velocity costates and the final
+        mass (the mass cases: 7 unknowns for the 7 start components; l_m(tf) = 0 stays), and a
+        chord iteration on the map's Jacobian at the nominal (central differences) solves for
+        each aimed start. Starts need not be hit exactly (every extremal is optimal from where
+        it starts); the iteration only spreads them over the box."""
+        n = self.n
+        if n != 7:
+            raise ValueError(
+                f"box-filling bundles need a mass case (7 states); {self.problem.scenario.name} "
+                "has no mass"
+            )
+        nominal_lam = self.solution.final_costates.copy()
+        nominal_final = self.solution.final_state.copy()
+        scales = np.empty(n)
+        scales[:3] = np.linalg.norm(nominal_lam[:3])
+        scales[3:6] = np.linalg.norm(nominal_lam[3:6])
+        scales[6] = nominal_final[6]
+
+        def unpack(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            lam = np.tile(nominal_lam, (len(p), 1))
+            final = np.tile(nominal_final, (len(p), 1))
+            lam[:, :6] += p[:, :6] * scales[:6]
+            lam[:, 6] = 0.0  # free final mass
+            final[:, 6] += p[:, 6] * scales[6]
+            return lam, final
+
+        def starts(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            lam, final = unpack(p)
+            z, ok = self.integrate(lam, duration, None, final)
+            return z[:, 0, :n], ok
+
+        h = 1e-7
+        probes = np.vstack([h * np.eye(n), -h * np.eye(n)])
+        x_probe, ok = starts(probes)
+        if not ok.all():
+            raise RuntimeError("the backward map's finite differences failed to integrate")
+        jacobian = (x_probe[:n] - x_probe[n:]).T / (2 * h)
+        x_nominal, _ = starts(np.zeros((1, n)))
+        dr, dv = self.box
+        mass_error = IC_MASS_FRACTION[self.problem.scenario.name] or 0.0
+        half = np.array([dr] * 3 + [dv] * 3 + [mass_error * self.problem.x0[6] * self.box_scale])
+        aims = self.problem.x0 + fraction * half * rng.uniform(-1.0, 1.0, size=(count, n))
+        # Continuation from the nominal start towards each aim, a Broyden update of each
+        # trajectory's own Jacobian at every iteration (no further integrations): the landings'
+        # backward map bends too much over the box for the nominal Jacobian alone.
+        jacobians = np.tile(jacobian, (count, 1, 1))
+        p = np.zeros((count, n))
+        x, ok = np.tile(x_nominal, (count, 1)), np.ones(count, dtype=bool)
+        for k in range(1, BOX_FILLING_STAGES + 1):
+            aim = x_nominal + (aims - x_nominal) * (k / BOX_FILLING_STAGES)
+            for _ in range(BOX_FILLING_ITERATIONS):
+                step = np.linalg.solve(jacobians, (aim - x)[:, :, None])[:, :, 0]
+                step[~ok] = 0.0
+                x_new, ok_new = starts(p + step)
+                moved = ok_new & np.all(np.isfinite(x_new), axis=1)
+                # Broyden's rank-one update where the step integrated; the step is undone
+                # (and the trajectory left where it was) where it did not.
+                dx = x_new - x
+                denominator = np.einsum("ij,ij->i", step, step)
+                update = moved & (denominator > 0)
+                correction = dx - np.einsum("ijk,ik->ij", jacobians, step)
+                jacobians[update] += (
+                    correction[update, :, None]
+                    * step[update, None, :]
+                    / denominator[update, None, None]
+                )
+                p[moved] += step[moved]
+                x[moved] = x_new[moved]
+        del ok
+        return unpack(p)
 
     def in_box(self, z: np.ndarray) -> np.ndarray:
         """Whether each trajectory's start lies in the initial-condition box."""
@@ -367,10 +477,19 @@ class Generator:
         qualified = 0
         limit = max_attempts if max_attempts is not None else 200 * bundle.count
         while accepted < bundle.count and attempted < limit:
-            lam = self.perturbed_final_costates(bundle.perturbation, batch, rng)
+            finals = None
+            if bundle.start_box_fraction is None:
+                lam = self.perturbed_final_costates(bundle.perturbation, batch, rng)
+            else:
+                lam, finals = self.box_filling_parameters(
+                    bundle.start_box_fraction, batch, duration, rng
+                )
             valid = np.all(np.isfinite(lam), axis=1)
+            if finals is not None:
+                valid &= np.all(np.isfinite(finals), axis=1)
+                finals = finals[valid]
             times = self.sample_times(int(np.count_nonzero(valid)), duration, rng)
-            z, ok = self.integrate(lam[valid], duration, times)
+            z, ok = self.integrate(lam[valid], duration, times, finals)
             attempted += batch
             keep = ok & self.in_box(z)
             keep[keep] = self.above_surface(z[keep])
@@ -378,12 +497,13 @@ class Generator:
             z, lam_kept, times = z[keep], lam[valid][keep], times[keep]
             room = bundle.count - accepted
             z, lam_kept, times = z[:room], lam_kept[:room], times[:room]
+            finals_kept = None if finals is None else finals[keep][:room]
             accepted += len(z)
             if progress is not None:
                 progress.update(len(z))
             if len(z):
                 tally = {"attempted": attempted, "qualified": qualified}
-                yield self.arrays(z, lam_kept, duration, times), tally
+                yield self.arrays(z, lam_kept, duration, times, finals_kept), tally
 
     def arrays(
         self,
@@ -391,9 +511,11 @@ class Generator:
         final_costates: np.ndarray,
         duration: float,
         times: np.ndarray | None = None,
+        final_states: np.ndarray | None = None,
     ) -> dict:
         """The stored arrays of trajectories z (N, samples, 2n) sampled at ``times``
-        ((N, samples) absolute; default the even grid)."""
+        ((N, samples) absolute; default the even grid), ending at ``final_states`` (default:
+        the nominal final state)."""
         n = self.n
         ev = self.problem.evaluate(z, self.solution.epsilon, with_rhs=False)
         tf = self.solution.time_of_flight
@@ -410,6 +532,9 @@ class Generator:
             "time_to_go": time_to_go.astype(np.float32),
             "initial_state": z[:, 0, :n].copy(),
             "final_costates": final_costates.copy(),
+            "final_state": np.tile(self.solution.final_state, (len(z), 1))
+            if final_states is None
+            else np.array(final_states, dtype=float),
             "time_of_flight": np.full(len(z), duration),
             "hamiltonian": h.mean(axis=1),
             "hamiltonian_spread": h.max(axis=1) - h.min(axis=1),
@@ -520,6 +645,7 @@ def generate(
             "bundle": "int16 (N,)",
             "initial_state": "float64 (N, n)",
             "final_costates": "float64 (N, n)",
+            "final_state": "float64 (N, n)",
             "time_of_flight": "float64 (N,)",
             "hamiltonian": "float64 (N,)",
             "hamiltonian_spread": "float64 (N,)",
