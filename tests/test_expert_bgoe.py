@@ -205,6 +205,17 @@ def test_cli_quick(tmp_path, capsys):
     args = parser.parse_args(["psyche", "--out", str(tmp_path / "e"), "--count", "0"])
     with pytest.raises(ValueError, match="--count"):
         generate_cli.run(args)
+    args = parser.parse_args(
+        ["earth_mars", "--out", str(tmp_path / "f"), "--count", "3", "--box-filling", "4"]
+    )
+    assert generate_cli.run(args) == 0
+    manifest = read_manifest(tmp_path / "f")
+    assert manifest["bundles"][-1]["start_box_fraction"] == 1.0
+    assert manifest["bundles"][-1]["accepted"] == 4
+    assert "box-filling x 1, tf x 1: 4 kept" in capsys.readouterr().out
+    args = parser.parse_args(["psyche", "--out", str(tmp_path / "g"), "--box-filling", "-1"])
+    with pytest.raises(ValueError, match="--box-filling"):
+        generate_cli.run(args)
 
 
 def test_the_bundle_figure_draws_every_bundle_and_the_starts_in_the_box(psyche_dataset, tmp_path):
@@ -301,8 +312,33 @@ def test_box_filling_bundles_spread_the_starts_over_the_whole_box():
     assert abs(result.final_mass - arrays["final_state"][k, 6]) < 1e-6
 
 
-def test_box_filling_needs_a_mass_case_and_a_positive_fraction():
+def test_box_filling_in_the_time_optimal_case_solves_for_the_duration():
+    """GTOC11 has no mass: the unknowns are the final costates (|l_v| fixed by H(tf) = 0) and
+    the duration, so the starts fill the box with durations of their own, on H = 0 extremals."""
+    generator = Generator("gtoc11")
+    parts = [
+        a
+        for a, _ in generator.bundle(
+            Bundle(0.0, 1.0, 48, start_box_fraction=1.0), np.random.default_rng(1)
+        )
+    ]
+    arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    dr, dv = generator.box
+    z = (arrays["initial_state"] - generator.problem.x0) / np.array([dr] * 3 + [dv] * 3)
+    assert np.all(np.abs(z) <= 1.0)
+    assert (np.linalg.svd(z - z.mean(0), compute_uv=False) / np.sqrt(len(z))).min() > 0.35
+    durations = arrays["time_of_flight"]
+    assert np.ptp(durations) > 1e-3 * generator.solution.time_of_flight
+    np.testing.assert_allclose(arrays["time_to_go"][:, 0], durations, rtol=1e-6)
+    z_full, ok = generator.integrate(
+        arrays["final_costates"][:4],
+        0.0,
+        generator.solution.time_of_flight - arrays["time_to_go"][:4].astype(float),
+    )
+    assert ok.all()
+    assert np.max(np.abs(generator.problem.evaluate(z_full)["hamiltonian"])) < 1e-9
+
+
+def test_box_filling_needs_a_positive_fraction():
     with pytest.raises(ValueError, match="start_box_fraction"):
         Bundle(0.0, 1.0, 10, start_box_fraction=0.0)
-    with pytest.raises(ValueError, match="no mass"):
-        Generator("gtoc11").box_filling_parameters(1.0, 4, 1.0, np.random.default_rng(0))

@@ -361,76 +361,87 @@ class Generator:
 
     def box_filling_parameters(
         self, fraction: float, count: int, duration: float, rng: np.random.Generator
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(final_costates, final_states), each (count, n), of extremals whose starts are aimed
-        at ``count`` points drawn uniformly in ``fraction`` x the initial-condition box.
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(final_costates (count, n), final_states (count, n), durations (count,)) of extremals
+        whose starts are aimed at ``count`` points drawn uniformly in ``fraction`` x the
+        initial-condition box (position, velocity and, where the preset draws one, mass).
 
         Random costate perturbations put the starts on a thin sheet of the box: the backward map
         from final costates to starts stretches a few directions by orders of magnitude more
         than the others (measured: Earth-Mars' starts in the box have singular values 0.58,
         0.34, 0.04, 0.02, 0.01, 0.005 box half-widths against 0.58 each for a uniform fill; a
         uniform draw lies 0.96 half-widths from the nearest start, 0.31 for as many uniform
-        points). Here the unknowns are the final position and velocity costates and the final
-        mass (the mass cases: 7 unknowns for the 7 start components; l_m(tf) = 0 stays), and a
-        chord iteration on the map's Jacobian at the nominal (central differences) solves for
-        each aimed start. Starts need not be hit exactly (every extremal is optimal from where
-        it starts); the iteration only spreads them over the box."""
-        n = self.n
-        if n != 7:
-            raise ValueError(
-                f"box-filling bundles need a mass case (7 states); {self.problem.scenario.name} "
-                "has no mass"
-            )
+        points). Here the unknowns are the final position and velocity costates and, for the
+        mass cases, the final mass (l_m(tf) = 0 stays), for the time-optimal case the duration
+        (H(tf) = 0 fixes |l_v(tf)|, so one of the seven unknowns is idle and the steps are least
+        squares). From the nominal start (one central-difference Jacobian there) each start is
+        continued towards its aim in stages, with Broyden updates of its own Jacobian (no
+        further integrations): the landings' map bends too much over the box for one Jacobian.
+        Starts need not be hit exactly (every extremal is optimal from where it starts); the
+        iteration only spreads them over the box."""
+        n, problem = self.n, self.problem
         nominal_lam = self.solution.final_costates.copy()
         nominal_final = self.solution.final_state.copy()
-        scales = np.empty(n)
+        tf = self.solution.time_of_flight
+        unknowns = 7
+        scales = np.empty(unknowns)
         scales[:3] = np.linalg.norm(nominal_lam[:3])
         scales[3:6] = np.linalg.norm(nominal_lam[3:6])
-        scales[6] = nominal_final[6]
+        scales[6] = duration if problem.time_optimal else nominal_final[6]
 
-        def unpack(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        def unpack(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             lam = np.tile(nominal_lam, (len(p), 1))
             final = np.tile(nominal_final, (len(p), 1))
+            durations = np.full(len(p), duration)
             lam[:, :6] += p[:, :6] * scales[:6]
-            lam[:, 6] = 0.0  # free final mass
-            final[:, 6] += p[:, 6] * scales[6]
-            return lam, final
+            if problem.time_optimal:
+                norm = problem.transversality_velocity_costate_norm(lam[:, :3], lam[:, 3:6], final)
+                lam[:, 3:6] *= (norm / np.linalg.norm(lam[:, 3:6], axis=1))[:, None]
+                durations += p[:, 6] * scales[6]
+            else:
+                lam[:, 6] = 0.0  # free final mass
+                final[:, 6] += p[:, 6] * scales[6]
+            return lam, final, durations
 
         def starts(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            lam, final = unpack(p)
-            z, ok = self.integrate(lam, duration, None, final)
-            return z[:, 0, :n], ok
+            lam, final, durations = unpack(p)
+            grid = np.linspace(0.0, 1.0, self.samples)
+            times = tf - durations[:, None] * (1.0 - grid[None, :])
+            times[:, -1] = tf
+            finite = np.all(np.isfinite(lam), axis=1) & (durations > 0)
+            x = np.full((len(p), n), np.nan)
+            ok = np.zeros(len(p), dtype=bool)
+            if finite.any():
+                z, ok[finite] = self.integrate(lam[finite], duration, times[finite], final[finite])
+                x[finite] = z[:, 0, :n]
+            return x, ok & np.all(np.isfinite(x), axis=1)
 
         h = 1e-7
-        probes = np.vstack([h * np.eye(n), -h * np.eye(n)])
+        probes = np.vstack([h * np.eye(unknowns), -h * np.eye(unknowns)])
         x_probe, ok = starts(probes)
         if not ok.all():
             raise RuntimeError("the backward map's finite differences failed to integrate")
-        jacobian = (x_probe[:n] - x_probe[n:]).T / (2 * h)
-        x_nominal, _ = starts(np.zeros((1, n)))
+        jacobian = (x_probe[:unknowns] - x_probe[unknowns:]).T / (2 * h)
+        x_nominal, _ = starts(np.zeros((1, unknowns)))
         dr, dv = self.box
-        mass_error = IC_MASS_FRACTION[self.problem.scenario.name] or 0.0
-        half = np.array([dr] * 3 + [dv] * 3 + [mass_error * self.problem.x0[6] * self.box_scale])
-        aims = self.problem.x0 + fraction * half * rng.uniform(-1.0, 1.0, size=(count, n))
-        # Continuation from the nominal start towards each aim, a Broyden update of each
-        # trajectory's own Jacobian at every iteration (no further integrations): the landings'
-        # backward map bends too much over the box for the nominal Jacobian alone.
+        half = [dr] * 3 + [dv] * 3
+        if n == 7:
+            mass_error = IC_MASS_FRACTION[problem.scenario.name] or 0.0
+            half.append(mass_error * problem.x0[6] * self.box_scale)
+        aims = problem.x0 + fraction * np.array(half) * rng.uniform(-1.0, 1.0, size=(count, n))
         jacobians = np.tile(jacobian, (count, 1, 1))
-        p = np.zeros((count, n))
-        x, ok = np.tile(x_nominal, (count, 1)), np.ones(count, dtype=bool)
+        p = np.zeros((count, unknowns))
+        x = np.tile(x_nominal, (count, 1))
         for k in range(1, BOX_FILLING_STAGES + 1):
             aim = x_nominal + (aims - x_nominal) * (k / BOX_FILLING_STAGES)
             for _ in range(BOX_FILLING_ITERATIONS):
-                step = np.linalg.solve(jacobians, (aim - x)[:, :, None])[:, :, 0]
-                step[~ok] = 0.0
-                x_new, ok_new = starts(p + step)
-                moved = ok_new & np.all(np.isfinite(x_new), axis=1)
-                # Broyden's rank-one update where the step integrated; the step is undone
-                # (and the trajectory left where it was) where it did not.
-                dx = x_new - x
+                step = np.einsum("ijk,ik->ij", np.linalg.pinv(jacobians), aim - x)
+                x_new, moved = starts(p + step)
+                # Broyden's rank-one update where the step integrated; elsewhere the trajectory
+                # stays where it was.
                 denominator = np.einsum("ij,ij->i", step, step)
                 update = moved & (denominator > 0)
-                correction = dx - np.einsum("ijk,ik->ij", jacobians, step)
+                correction = x_new - x - np.einsum("ijk,ik->ij", jacobians, step)
                 jacobians[update] += (
                     correction[update, :, None]
                     * step[update, None, :]
@@ -438,7 +449,6 @@ class Generator:
                 )
                 p[moved] += step[moved]
                 x[moved] = x_new[moved]
-        del ok
         return unpack(p)
 
     def in_box(self, z: np.ndarray) -> np.ndarray:
@@ -477,18 +487,22 @@ class Generator:
         qualified = 0
         limit = max_attempts if max_attempts is not None else 200 * bundle.count
         while accepted < bundle.count and attempted < limit:
-            finals = None
+            finals, durations = None, None
             if bundle.start_box_fraction is None:
                 lam = self.perturbed_final_costates(bundle.perturbation, batch, rng)
             else:
-                lam, finals = self.box_filling_parameters(
+                lam, finals, durations = self.box_filling_parameters(
                     bundle.start_box_fraction, batch, duration, rng
                 )
             valid = np.all(np.isfinite(lam), axis=1)
             if finals is not None:
-                valid &= np.all(np.isfinite(finals), axis=1)
-                finals = finals[valid]
-            times = self.sample_times(int(np.count_nonzero(valid)), duration, rng)
+                valid &= np.all(np.isfinite(finals), axis=1) & (durations > 0)
+                finals, durations = finals[valid], durations[valid]
+            times = self.sample_times(
+                int(np.count_nonzero(valid)),
+                duration if durations is None else durations[:, None],
+                rng,
+            )
             z, ok = self.integrate(lam[valid], duration, times, finals)
             attempted += batch
             keep = ok & self.in_box(z)
@@ -498,12 +512,13 @@ class Generator:
             room = bundle.count - accepted
             z, lam_kept, times = z[:room], lam_kept[:room], times[:room]
             finals_kept = None if finals is None else finals[keep][:room]
+            durations_kept = duration if durations is None else durations[keep][:room]
             accepted += len(z)
             if progress is not None:
                 progress.update(len(z))
             if len(z):
                 tally = {"attempted": attempted, "qualified": qualified}
-                yield self.arrays(z, lam_kept, duration, times, finals_kept), tally
+                yield self.arrays(z, lam_kept, durations_kept, times, finals_kept), tally
 
     def arrays(
         self,
@@ -535,7 +550,7 @@ class Generator:
             "final_state": np.tile(self.solution.final_state, (len(z), 1))
             if final_states is None
             else np.array(final_states, dtype=float),
-            "time_of_flight": np.full(len(z), duration),
+            "time_of_flight": np.broadcast_to(np.asarray(duration, dtype=float), (len(z),)).copy(),
             "hamiltonian": h.mean(axis=1),
             "hamiltonian_spread": h.max(axis=1) - h.min(axis=1),
         }

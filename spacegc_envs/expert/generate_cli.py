@@ -46,6 +46,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=0,
         help="random seed of the bundle perturbations (default 0; same seed, same data)",
     )
+    parser.add_argument(
+        "--box-filling",
+        type=int,
+        default=0,
+        metavar="COUNT",
+        help="also COUNT trajectories whose starts are aimed uniformly over the initial-condition "
+        "box (mass cases; random costate perturbations cover only a thin sheet of it)",
+    )
     parser.add_argument("--chunk-size", type=int, default=50_000, help="rows per chunk file")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
@@ -78,7 +86,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from spacegc_envs.expert.bgoe import DEFAULT_BUNDLES, generate
+    from spacegc_envs.expert.bgoe import DEFAULT_BUNDLES, Bundle, generate
     from spacegc_envs.expert.solutions import load_solution
 
     if args.format != "minari" and (args.dataset_id or args.minari_root):
@@ -94,6 +102,10 @@ def run(args: argparse.Namespace) -> int:
         if count < 1:
             raise ValueError(f"--count must be >= 1, got {count!r}")
         bundles = tuple(replace(b, count=count) for b in bundles)
+    if args.box_filling < 0:
+        raise ValueError(f"--box-filling must be >= 0, got {args.box_filling!r}")
+    if args.box_filling:
+        bundles = (*bundles, Bundle(0.0, 1.0, args.box_filling, start_box_fraction=1.0))
     manifest = generate(
         solution,
         args.out,
@@ -106,8 +118,13 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {total} trajectories in {len(manifest['chunks'])} chunk(s) to {args.out}")
     for b in manifest["bundles"]:
         rate = b["qualified"] / max(b["attempted"], 1)
+        kind = (
+            f"perturbation {b['perturbation']:g}"
+            if b.get("start_box_fraction") is None
+            else f"box-filling x {b['start_box_fraction']:g}"
+        )
         print(
-            f"  bundle perturbation {b['perturbation']:g}, tf x {b['tf_factor']:g}: "
+            f"  bundle {kind}, tf x {b['tf_factor']:g}: "
             f"{b['accepted']} kept; {100 * rate:.1f} % of {b['attempted']} candidates qualified"
         )
     if args.plot:
