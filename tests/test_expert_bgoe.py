@@ -19,6 +19,7 @@ from spacegc_envs.expert.bgoe import (
 )
 from spacegc_envs.expert.shooting import Shooter
 from spacegc_envs.expert.solutions import load_solution
+from spacegc_envs.scenarios import get_scenario
 
 
 @pytest.fixture(scope="module")
@@ -229,9 +230,18 @@ def test_the_bundle_figure_draws_every_bundle_and_the_starts_in_the_box(psyche_d
     assert len(controls.lines) == 14
     points = np.concatenate([line.get_xydata() for line in starts.lines[:-1]])
     assert points.shape == (14, 2)
-    box, frame = manifest["box"]["dr"] * manifest["units"]["length_m"], starts.lines[-1]
-    assert np.abs(frame.get_xydata()).max() == pytest.approx(box)  # in metres for Psyche
-    assert np.abs(points).max() <= box
+    # Position x against velocity x, in the box's half-widths: every start inside the frame.
+    frame = starts.lines[-1]
+    np.testing.assert_array_equal(np.abs(frame.get_xydata()), 1.0)
+    assert np.abs(points).max() <= 1.0
+    units = manifest["units"]
+    arrays = load_arrays(out)
+    first = arrays["initial_state"][arrays["bundle"] == 0][0]
+    scenario = get_scenario("psyche")
+    dr_m = manifest["box"]["dr"] * units["length_m"]
+    expected_x = (first[0] * units["length_m"] - scenario.initial_position_m[0]) / dr_m
+    assert points[0, 0] == pytest.approx(expected_x)
+    assert "(x - x0) / " in starts.get_xlabel() and "m/s" in starts.get_ylabel()
     labels = [text.get_text() for text in figure.legends[0].get_texts()]
     assert (
         "0: perturbation 5e-05, T x 1" in labels and "1: perturbation 0.0001, T x 1.001" in labels

@@ -18,6 +18,13 @@ from spacegc_envs.scenarios import get_scenario
 DEFAULT_PER_BUNDLE = 40
 
 
+def _format_si(value: float, unit: str) -> str:
+    """``value`` with its unit, in km above 10 km (a box half-width on an axis label)."""
+    if unit == "m" and value >= 1e4:
+        return f"{value / 1e3:,.0f} km"
+    return f"{value:,.3g} {unit}"
+
+
 def _subsample(bundle: np.ndarray, per_bundle: int) -> np.ndarray:
     """Indices of at most ``per_bundle`` rows of each bundle, the first ones (the generator's
     order is random already, so the first rows are a fair sample)."""
@@ -26,8 +33,11 @@ def _subsample(bundle: np.ndarray, per_bundle: int) -> np.ndarray:
 
 
 def bundle_label(index: int, report: dict) -> str:
-    """A bundle's legend entry: its number, costate perturbation and time-of-flight factor."""
-    label = f"{index}: perturbation {report['perturbation']:g}, T x {report['tf_factor']:g}"
+    """A bundle's legend entry: its number, costate perturbation (or box-filling fraction) and
+    time-of-flight factor."""
+    fill = report.get("start_box_fraction")
+    kind = f"perturbation {report['perturbation']:g}" if fill is None else f"box-filling x {fill:g}"
+    label = f"{index}: {kind}, T x {report['tf_factor']:g}"
     fraction = report.get("initial_mass_fraction", 1.0)
     return label if fraction == 1.0 else f"{label}, m0 x {fraction:g}"
 
@@ -39,8 +49,10 @@ def dataset_figure(directory: str | Path, per_bundle: int = DEFAULT_PER_BUNDLE):
     scenario frame, coloured by bundle, with the scenario's context
     (:func:`spacegc_envs.rendering.draw_scene`; Earth-Mars' Mars at the nominal arrival, where
     every trajectory of the dataset ends). Bottom left: where the drawn trajectories start,
-    relative to the nominal start (x-y), inside the box of the initial-condition errors that
-    the generator accepts. Bottom right: the optimal control along them against the fraction
+    relative to the nominal start, inside the box of the initial-condition errors that
+    the generator accepts, as position x against velocity x in box half-widths (random costate
+    perturbations spread the starts in position far more than in velocity; box-filling bundles
+    fill both). Bottom right: the optimal control along them against the fraction
     of each one's time of flight, the throttle for the mass-optimal cases and, for the
     time-optimal one (always at full thrust), the thrust direction's in-plane angle.
     """
@@ -52,7 +64,6 @@ def dataset_figure(directory: str | Path, per_bundle: int = DEFAULT_PER_BUNDLE):
         draw_scene,
         draw_trajectories,
         human_title,
-        length_unit,
         scenario_surface,
         unique_legend_entries,
     )
@@ -68,10 +79,11 @@ def dataset_figure(directory: str | Path, per_bundle: int = DEFAULT_PER_BUNDLE):
     FigureCanvasAgg(figure)
     axes = figure.subplots(2, 2)
     projection_axes, (start_axes, control_axes) = axes[0], axes[1]
-    # The starts, in a length unit fit to the box.
-    box_m = manifest["box"]["dr"] * manifest["units"]["length_m"]  # box_scale included
-    box_scale_m, box_unit = length_unit(box_m)
-    nominal_start_m = np.asarray(scenario.initial_position_m, dtype=float)
+    # The starts in box half-widths (box_scale included): position x, velocity x.
+    units = manifest["units"]
+    box_m = manifest["box"]["dr"] * units["length_m"]
+    box_m_s = manifest["box"]["dv"] * units["length_m"] / units["time_s"]
+    nominal_start = np.array([scenario.initial_position_m[0], scenario.initial_velocity_m_s[0]])
     target = scenario_target(scenario)
     nominal_tof = manifest["nominal_time_of_flight"]
     draw_scene(
@@ -110,16 +122,19 @@ def dataset_figure(directory: str | Path, per_bundle: int = DEFAULT_PER_BUNDLE):
                 direction = arrays["direction"][i]
                 control = np.degrees(np.unwrap(np.arctan2(direction[:, 1], direction[:, 0])))
             control_axes.plot(elapsed_fraction[i], control, lw=0.6, alpha=0.6, color=color)
-        starts_m = arrays["initial_state"][mine, :3] * manifest["units"]["length_m"]
-        offsets = (starts_m - nominal_start_m) / box_scale_m
+        start = arrays["initial_state"][mine]
+        start_si = np.stack(
+            [start[:, 0] * units["length_m"], start[:, 3] * units["length_m"] / units["time_s"]],
+            axis=1,
+        )
+        offsets = (start_si - nominal_start) / np.array([box_m, box_m_s])
         start_axes.plot(offsets[:, 0], offsets[:, 1], "o", ms=3, color=color, alpha=0.8)
-    half = box_m / box_scale_m
-    start_axes.plot(
-        [-half, half, half, -half, -half], [-half, -half, half, half, -half], "k--", lw=0.8
+    start_axes.plot([-1, 1, 1, -1, -1], [-1, -1, 1, 1, -1], "k--", lw=0.8)
+    start_axes.set_xlabel(f"(x - x0) / {_format_si(box_m, 'm')}")
+    start_axes.set_ylabel(f"(vx - vx0) / {_format_si(box_m_s, 'm/s')}")
+    start_axes.set_title(
+        "starts about the nominal one, in the IC box (its half-widths)", fontsize=9
     )
-    start_axes.set_xlabel(f"x - x0 [{box_unit}]")
-    start_axes.set_ylabel(f"y - y0 [{box_unit}]")
-    start_axes.set_title("starts about the nominal one, in the IC box", fontsize=9)
     start_axes.set_aspect("equal", adjustable="datalim")
     start_axes.grid(alpha=0.3, lw=0.5)
     control_axes.set_xlabel("fraction of the time of flight")
