@@ -15,7 +15,8 @@ flown inside the dynamics); with ``--scenario all`` one subdirectory per case. `
 the whole pipeline (data, training, one integrated episode) in about half a minute on a 2-core CPU.
 
 The examples come from our own indirect solutions (``spacegc_envs.expert``): ``--data DIR`` reuses
-a dataset made by ``spacegc-envs generate``, otherwise one is generated with the recipe's bundles.
+a dataset made by ``spacegc-envs generate``, otherwise one is generated with the recipe's bundles
+into ``OUT/bgoe_data`` (replaced on a re-run, reusable with ``--data``).
 The network is the paper's BC G&CNET (3 x 32 sine hidden layers, tanh output, the environments'
 action meaning). Its inputs are standardised with the training data's per-component mean and
 standard deviation, and that affine map is folded into the first layer's weights and biases when
@@ -41,9 +42,9 @@ import json
 import os
 import platform
 import shlex
+import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -589,7 +590,9 @@ def run_case(
     start = time.perf_counter()
     provenance = git_commit()
     if data is None:
-        data = Path(tempfile.mkdtemp(prefix=f"bgoe_{scenario}_"))
+        # Beside the run's other outputs (reusable with --data), replaced on a re-run.
+        data = Path(out) / "bgoe_data"
+        shutil.rmtree(data, ignore_errors=True)
         bundles = tuple(Bundle(**b) for b in recipe["data"]["bundles"])
         generate(
             load_solution(scenario),

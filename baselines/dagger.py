@@ -55,8 +55,8 @@ import argparse
 import json
 import math
 import shlex
+import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -347,7 +347,9 @@ def main(argv: list[str] | None = None) -> None:
     # The original examples.
     data = args.data
     if data is None:
-        data = Path(tempfile.mkdtemp(prefix=f"bgoe_{name}_"))
+        # Beside the run's other outputs (reusable with --data), replaced on a re-run.
+        data = Path(args.out) / "bgoe_data"
+        shutil.rmtree(data, ignore_errors=True)
         bundles = [Bundle(**b) for b in recipe["data"]["bundles"]]
         if args.count is not None:
             bundles = [Bundle(**{**b.__dict__, "count": args.count}) for b in bundles]
