@@ -98,9 +98,10 @@ class Bundle:
     tf_factor: float
     count: int
     initial_mass_fraction: float = 1.0
-    # None: random final-costate perturbations of relative size ``perturbation``. A number f:
-    # starts aimed uniformly at f x the initial-condition box (position, velocity and mass), the
-    # final costates and final mass solved for them (:meth:`Generator.box_filling_parameters`).
+    # None: random final-costate perturbations of relative size ``perturbation``. A number f
+    # (``perturbation`` unused): starts aimed uniformly at f x the initial-condition box
+    # (position, velocity, mass), the final costates and the final mass or duration solved for
+    # them (:meth:`Generator.box_filling_parameters`).
     start_box_fraction: float | None = None
 
     def __post_init__(self) -> None:
