@@ -352,3 +352,17 @@ def test_box_filling_in_the_time_optimal_case_solves_for_the_duration():
 def test_box_filling_needs_a_positive_fraction():
     with pytest.raises(ValueError, match="start_box_fraction"):
         Bundle(0.0, 1.0, 10, start_box_fraction=0.0)
+
+
+def test_the_generator_box_is_the_initial_condition_preset():
+    """bgoe keeps its own copy of the IC box and mass error (the expert layer does not import the
+    wrappers); it must be the presets' values."""
+    from spacegc_envs.expert.bgoe import IC_BOX_SI, IC_MASS_FRACTION
+    from spacegc_envs.wrappers.presets import get_presets
+
+    for name, (dr, dv) in IC_BOX_SI.items():
+        preset = get_presets(name).initial_conditions
+        assert (dr, dv) == (preset.position_error_m, preset.velocity_error_m_s)
+        mass = IC_MASS_FRACTION[name]
+        assert (preset.mass_error_fraction or 0.0) == (mass or 0.0)
+        assert (mass is None) == (not get_scenario(name).has_mass)
