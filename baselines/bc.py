@@ -577,6 +577,24 @@ def data_summary(directory: Path) -> dict:
 
 
 # -------------------------------------------------------------------------------------- main
+def generate_recipe_data(recipe: dict, directory: Path) -> Path:
+    """Write the recipe's BGOE dataset to ``directory`` (beside a run's other outputs, reusable
+    with ``--data``; an earlier one there is replaced) and return it."""
+    shutil.rmtree(directory, ignore_errors=True)
+    data = recipe["data"]
+    generate(
+        load_solution(recipe["scenario"]),
+        directory,
+        bundles=tuple(Bundle(**b) for b in data["bundles"]),
+        seed=data["seed"],
+        progress=False,
+        samples=int(data.get("samples", 100)),
+        jitter=bool(data.get("jitter", False)),
+        box_scale=float(data.get("box_scale", 1.0)),
+    )
+    return directory
+
+
 def run_case(
     recipe: dict,
     out: Path,
@@ -590,20 +608,7 @@ def run_case(
     start = time.perf_counter()
     provenance = git_commit()
     if data is None:
-        # Beside the run's other outputs (reusable with --data), replaced on a re-run.
-        data = Path(out) / "bgoe_data"
-        shutil.rmtree(data, ignore_errors=True)
-        bundles = tuple(Bundle(**b) for b in recipe["data"]["bundles"])
-        generate(
-            load_solution(scenario),
-            data,
-            bundles=bundles,
-            seed=recipe["data"]["seed"],
-            progress=False,
-            samples=int(recipe["data"].get("samples", 100)),
-            jitter=bool(recipe["data"].get("jitter", False)),
-            box_scale=float(recipe["data"].get("box_scale", 1.0)),
-        )
+        data = generate_recipe_data(recipe, Path(out) / "bgoe_data")
     data_wall = time.perf_counter() - start
     dataset = torch_dataset(data, with_switching=uses_switching(recipe))
     log(f"{scenario}: {len(dataset)} state-control samples from {data} ({data_wall:.1f} s)")

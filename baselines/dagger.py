@@ -55,7 +55,6 @@ import argparse
 import json
 import math
 import shlex
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -71,7 +70,7 @@ import spacegc_envs  # noqa: F401  (registration)
 from spacegc_envs.evaluation.policies import GCNetPolicy
 from spacegc_envs.evaluation.protocol import CURRENT_PROTOCOL, TRAINING_SEED_LIMIT
 from spacegc_envs.evaluation.runner import evaluate
-from spacegc_envs.expert.bgoe import Bundle, generate, ic_box, torch_dataset
+from spacegc_envs.expert.bgoe import ic_box, torch_dataset
 from spacegc_envs.expert.shooting import Shooter
 from spacegc_envs.expert.solutions import load_solution, propagate_solution
 from spacegc_envs.gcnet import load_gcnet, save_gcnet
@@ -347,22 +346,10 @@ def main(argv: list[str] | None = None) -> None:
     # The original examples.
     data = args.data
     if data is None:
-        # Beside the run's other outputs (reusable with --data), replaced on a re-run.
-        data = Path(args.out) / "bgoe_data"
-        shutil.rmtree(data, ignore_errors=True)
-        bundles = [Bundle(**b) for b in recipe["data"]["bundles"]]
         if args.count is not None:
-            bundles = [Bundle(**{**b.__dict__, "count": args.count}) for b in bundles]
-        generate(
-            load_solution(name),
-            data,
-            bundles=tuple(bundles),
-            seed=recipe["data"]["seed"],
-            progress=False,
-            samples=int(recipe["data"].get("samples", 100)),
-            jitter=bool(recipe["data"].get("jitter", False)),
-            box_scale=float(recipe["data"].get("box_scale", 1.0)),
-        )
+            for bundle in recipe["data"]["bundles"]:
+                bundle["count"] = args.count
+        data = bc.generate_recipe_data(recipe, Path(args.out) / "bgoe_data")
     original = torch_dataset(data, with_switching=bc.uses_switching(recipe))
     data_summary = bc.data_summary(data)
     start_samples = int(card.get("training", {}).get("samples_seen", 0))

@@ -170,6 +170,10 @@ def test_dagger_smallest_run(dagger, tmp_path, capsys):
     assert network.n_inputs == 7 and np.isfinite(parameters).all()
     card = json.loads((tmp_path / "round_1" / "card.json").read_text())
     assert (card["method"], card["variant"]) == ("bc", "bc+dagger") and card["nominal"]["outcome"]
+    # The original examples were generated beside the run, with the --count the card records.
+    manifest = json.loads((tmp_path / "bgoe_data" / "manifest.json").read_text())
+    assert [b["accepted"] for b in manifest["bundles"]] == [20] * len(manifest["bundles"])
+    assert all(b["count"] == 20 for b in card["recipe"]["data"]["bundles"])
     # A complete policy card (bc.py --ship copies it into the package), whose samples seen count
     # the shipped network's own training before the round's.
     policy_tests = importlib.util.spec_from_file_location(
