@@ -125,6 +125,13 @@ class Bundle:
             raise ValueError(f"count must be a positive int, got {self.count!r}")
 
 
+def bundle_kind(report: dict) -> str:
+    """How a bundle (a manifest's report or ``asdict(Bundle)``) draws its trajectories: its
+    costate perturbation, or its box-filling fraction."""
+    fill = report.get("start_box_fraction")
+    return f"perturbation {report['perturbation']:g}" if fill is None else f"box-filling x {fill:g}"
+
+
 def _bundles(sizes, factors, count) -> tuple[Bundle, ...]:
     return tuple(Bundle(p, f, count) for p, f in zip(sizes, factors, strict=True))
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spacegc_envs.expert.bgoe import load_arrays, read_manifest
+from spacegc_envs.expert.bgoe import bundle_kind, load_arrays, read_manifest
 from spacegc_envs.scenarios import get_scenario
 
 # Trajectories drawn per bundle: enough to show a bundle's spread, few enough to see through.
@@ -35,9 +35,7 @@ def _subsample(bundle: np.ndarray, per_bundle: int) -> np.ndarray:
 def bundle_label(index: int, report: dict) -> str:
     """A bundle's legend entry: its number, costate perturbation (or box-filling fraction) and
     time-of-flight factor."""
-    fill = report.get("start_box_fraction")
-    kind = f"perturbation {report['perturbation']:g}" if fill is None else f"box-filling x {fill:g}"
-    label = f"{index}: {kind}, T x {report['tf_factor']:g}"
+    label = f"{index}: {bundle_kind(report)}, T x {report['tf_factor']:g}"
     fraction = report.get("initial_mass_fraction", 1.0)
     return label if fraction == 1.0 else f"{label}, m0 x {fraction:g}"
 

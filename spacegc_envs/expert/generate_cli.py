@@ -86,7 +86,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from spacegc_envs.expert.bgoe import DEFAULT_BUNDLES, Bundle, generate
+    from spacegc_envs.expert.bgoe import DEFAULT_BUNDLES, Bundle, bundle_kind, generate
     from spacegc_envs.expert.solutions import load_solution
 
     if args.format != "minari" and (args.dataset_id or args.minari_root):
@@ -118,13 +118,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {total} trajectories in {len(manifest['chunks'])} chunk(s) to {args.out}")
     for b in manifest["bundles"]:
         rate = b["qualified"] / max(b["attempted"], 1)
-        kind = (
-            f"perturbation {b['perturbation']:g}"
-            if b.get("start_box_fraction") is None
-            else f"box-filling x {b['start_box_fraction']:g}"
-        )
         print(
-            f"  bundle {kind}, tf x {b['tf_factor']:g}: "
+            f"  bundle {bundle_kind(b)}, tf x {b['tf_factor']:g}: "
             f"{b['accepted']} kept; {100 * rate:.1f} % of {b['attempted']} candidates qualified"
         )
     if args.plot:
