@@ -164,13 +164,19 @@ def bc_loss(
     paper's loss). With ``switching_scale`` (targets (throttle, direction, S), 5 columns, and the
     throttle output's ``pre_activation`` q given) the throttle term is instead w_t (q + S / s)^2,
     s = ``switching_std``: the network regresses the switching function in units of its spread,
-    -s q = S (see :func:`train` for the scaling that makes it the throttle law).
+    -s q = S (see :func:`train` for the scaling that makes it the throttle law). With
+    ``smoothing_scale`` s0 (targets with S) the throttle's target is (1 - tanh(S / s0)) / 2:
+    Pontryagin's bang-bang law smoothed over |S| < s0, whose half-way point is S = 0 exactly.
     """
     weights = weights or {}
     if fuel_optimal:
         if weights.get("switching_scale"):
             fitted = pre_activation[:, 0] + targets[:, 4] / weights["switching_std"]
             loss = weights.get("throttle", 1.0) * fitted**2
+        elif weights.get("smoothing_scale"):
+            throttle = 0.5 * (outputs[:, 0] + 1.0)
+            target = 0.5 * (1.0 - torch.tanh(targets[:, 4] / weights["smoothing_scale"]))
+            loss = weights.get("throttle", 1.0) * (throttle - target) ** 2
         else:
             throttle = 0.5 * (outputs[:, 0] + 1.0)
             loss = weights.get("throttle", 1.0) * (throttle - targets[:, 0]) ** 2
@@ -193,19 +199,41 @@ def loss_weights(recipe: dict) -> dict:
         "cosine": float(spec.get("cosine_weight", 1.0)),
         "direction_norm": float(spec.get("direction_norm_weight", 0.0)),
     }
-    if uses_switching(recipe):
+    target = throttle_target(recipe)
+    if target == "switching":
         weights["switching_scale"] = float(spec["switching_scale"])
+    elif target == "smoothed":
+        weights["smoothing_scale"] = float(spec["smoothing_scale"])
     return weights
 
 
-def uses_switching(recipe: dict) -> bool:
-    """Whether the recipe trains the throttle on the switching function (loss.throttle_target)."""
+# loss.throttle_target: the cloned throttle ("throttle", the paper's), the switching function
+# regressed ("switching", with switching_scale), or the bang-bang law smoothed over |S| <
+# smoothing_scale ("smoothed"). A step target fitted by a smooth network moves the switch where
+# the switching function crosses zero slowly: 67P's burns ended 100-160 s early (session 13).
+_THROTTLE_TARGETS = {
+    "throttle": None,
+    "switching": "switching_scale",
+    "smoothed": "smoothing_scale",
+}
+
+
+def throttle_target(recipe: dict) -> str:
+    """The recipe's ``loss.throttle_target``, checked with its scale."""
     target = recipe["loss"].get("throttle_target", "throttle")
-    if target not in ("throttle", "switching"):
-        raise ValueError(f"loss.throttle_target must be 'throttle' or 'switching', got {target!r}")
-    if target == "switching" and not float(recipe["loss"].get("switching_scale", 0.0)) > 0.0:
-        raise ValueError("loss.throttle_target 'switching' needs loss.switching_scale > 0")
-    return target == "switching"
+    if target not in _THROTTLE_TARGETS:
+        raise ValueError(
+            f"loss.throttle_target must be one of {sorted(_THROTTLE_TARGETS)}, got {target!r}"
+        )
+    scale = _THROTTLE_TARGETS[target]
+    if scale is not None and not float(recipe["loss"].get(scale, 0.0)) > 0.0:
+        raise ValueError(f"loss.throttle_target {target!r} needs loss.{scale} > 0")
+    return target
+
+
+def uses_switching(recipe: dict) -> bool:
+    """Whether the recipe's throttle target needs the switching function in the data."""
+    return throttle_target(recipe) != "throttle"
 
 
 def epoch_batches(train_indices: torch.Tensor, batch_size: int):
@@ -357,6 +385,11 @@ def train(
             )
         weights["switching_std"] = float(targets[train_indices, 4].double().std())
         body = module[:-1]  # the network up to its output tanh
+    if "smoothing_scale" in weights and (not fuel or targets.shape[1] != 5):
+        raise ValueError(
+            "loss.throttle_target 'smoothed' needs a mass case and targets with the switching "
+            "function (torch_dataset(..., with_switching=True))"
+        )
 
     def batch_loss(inputs: torch.Tensor, batch_targets: torch.Tensor) -> torch.Tensor:
         if switching:  # the throttle term needs the output layer's pre-activation

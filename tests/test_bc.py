@@ -214,3 +214,32 @@ def test_switching_target_makes_a_throttle_law_switching_on_the_fitted_zero_set(
     recipe["loss"]["switching_scale"] = 0.0
     with pytest.raises(ValueError, match="switching_scale"):
         bc.loss_weights(recipe)
+
+
+def test_smoothed_target_is_the_bang_bang_law_smoothed_about_the_switching_zero(bc):
+    """loss.throttle_target 'smoothed': the throttle's target is (1 - tanh(S / s0)) / 2, so that
+    a loss on labels that are exactly that law is zero, the labels of the clone's usual throttle
+    (a step) are not, and a scale that is not positive is refused."""
+    recipe = json.loads((ROOT / "baselines" / "bc_recipes" / "67p.json").read_text())
+    s0 = 2e-5
+    recipe["loss"].update({"throttle_target": "smoothed", "smoothing_scale": s0})
+    weights = bc.loss_weights(recipe)
+    assert weights["smoothing_scale"] == s0 and bc.uses_switching(recipe)
+    s = torch.linspace(-5 * s0, 5 * s0, 101, dtype=torch.float64)
+    direction = torch.tensor([[0.0, 0.6, 0.8]], dtype=torch.float64).repeat(len(s), 1)
+    smoothed = 0.5 * (1.0 - torch.tanh(s / s0))
+    targets = torch.column_stack([(s < 0).double(), direction, s])
+    outputs = torch.column_stack([2.0 * smoothed - 1.0, direction])
+    assert float(bc.bc_loss(outputs, targets, True, weights)) == pytest.approx(0.0, abs=1e-15)
+    step = torch.column_stack([2.0 * targets[:, 0] - 1.0, direction])
+    assert float(bc.bc_loss(step, targets, True, weights)) > 1e-3
+    # On S = 0 the target is half way: an output of 0 there costs nothing.
+    at_zero = torch.tensor([[0.0, 0.0, 0.6, 0.8]], dtype=torch.float64)
+    label = torch.tensor([[1.0, 0.0, 0.6, 0.8, 0.0]], dtype=torch.float64)
+    assert float(bc.bc_loss(at_zero, label, True, weights)) == pytest.approx(0.0, abs=1e-15)
+    recipe["loss"]["smoothing_scale"] = 0.0
+    with pytest.raises(ValueError, match="smoothing_scale"):
+        bc.loss_weights(recipe)
+    recipe["loss"]["throttle_target"] = "sigmoid"
+    with pytest.raises(ValueError, match="throttle_target"):
+        bc.loss_weights(recipe)
