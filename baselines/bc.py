@@ -110,6 +110,7 @@ def load_recipe(source: str | Path) -> dict:
             int(b["count"]),
             float(b.get("initial_mass_fraction", 1.0)),
             None if b.get("start_box_fraction") is None else float(b["start_box_fraction"]),
+            bool(b.get("hold_hamiltonian", False)),
         )
         for b in data["bundles"]
     ]
@@ -120,6 +121,7 @@ def load_recipe(source: str | Path) -> dict:
             "count",
             "initial_mass_fraction",
             "start_box_fraction",
+            "hold_hamiltonian",
         }
         if unknown:
             raise ValueError(f"{path}: unknown bundle keys {sorted(unknown)}")

@@ -366,3 +366,37 @@ def test_the_generator_box_is_the_initial_condition_preset():
         mass = IC_MASS_FRACTION[name]
         assert (preset.mass_error_fraction or 0.0) == (mass or 0.0)
         assert (mass is None) == (not get_scenario(name).has_mass)
+
+
+def test_bundles_holding_the_hamiltonian_end_every_trajectory_at_the_nominal_h(tmp_path):
+    """hold_hamiltonian: each perturbed final costate is corrected so that H is the nominal's,
+    and H stays there along the whole backward integration (the trajectories are extremals of
+    one autonomous problem), where the free bundle's H spreads by about 1e-2 relative on 67P."""
+    generator = Generator("67p")
+    nominal = np.concatenate([generator.solution.final_state, generator.solution.final_costates])
+    h_nominal = float(
+        generator.problem.evaluate(nominal, generator.solution.epsilon)["hamiltonian"]
+    )
+    free = generator.perturbed_final_costates(2e-3, 16, np.random.default_rng(0))
+    held = generator.with_nominal_hamiltonian(free)
+    assert not np.isnan(held).any()
+    np.testing.assert_array_equal(held[:, :3], free[:, :3])  # only l_v moves
+    assert np.all(held[:, 6] == 0.0)  # free final mass
+    z_free, ok_free = generator.integrate(free, generator.solution.time_of_flight)
+    z_held, ok_held = generator.integrate(held, generator.solution.time_of_flight)
+    assert ok_free.all() and ok_held.all()
+    eps = generator.solution.epsilon
+    h_free = generator.problem.evaluate(z_free, eps)["hamiltonian"]
+    h_held = generator.problem.evaluate(z_held, eps)["hamiltonian"]
+    assert np.max(np.abs(h_free - h_nominal)) > 1e-3 * abs(h_nominal)
+    assert np.max(np.abs(h_held - h_nominal)) < 1e-6 * abs(h_nominal)
+    # Through generate: the manifest records the key, every stored H is the nominal's.
+    bundles = (Bundle(1e-3, 1.0, 12, hold_hamiltonian=True),)
+    manifest = generate("67p", tmp_path, bundles=bundles, seed=0, progress=False)
+    assert manifest["bundles"][0]["hold_hamiltonian"] is True
+    stored = load_arrays(tmp_path)["hamiltonian"]
+    assert len(stored) == 12 and np.max(np.abs(stored - h_nominal)) < 1e-6 * abs(h_nominal)
+    with pytest.raises(ValueError, match="time-optimal"):
+        Generator("gtoc11").with_nominal_hamiltonian(np.zeros((1, 6)))
+    with pytest.raises(ValueError, match="box-filling"):
+        Bundle(0.0, 1.0, 4, start_box_fraction=1.0, hold_hamiltonian=True)

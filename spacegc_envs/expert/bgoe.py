@@ -103,8 +103,18 @@ class Bundle:
     # (position, velocity, mass), the final costates and the final mass or duration solved for
     # them (:meth:`Generator.box_filling_parameters`).
     start_box_fraction: float | None = None
+    # Mass cases: each perturbed final costate is corrected along d H / d l_v so that H(tf) is
+    # the nominal's (:meth:`Generator.with_nominal_hamiltonian`). Every trajectory of such a
+    # bundle is then an extremal of one autonomous problem (the mass objective plus H_nom per
+    # unit time), whose optimal feedback is a function of the state alone, as a G&CNET is; with
+    # H free, nearby starts are extremals of problems with other time prices, and their labels
+    # disagree where a switch is decided (measured on 67P, whose nominal is fixed-time:
+    # docs/benchmarks.md, session 13).
+    hold_hamiltonian: bool = False
 
     def __post_init__(self) -> None:
+        if self.hold_hamiltonian and self.start_box_fraction is not None:
+            raise ValueError("hold_hamiltonian applies to perturbed bundles, not box-filling ones")
         if self.start_box_fraction is not None and not (
             math.isfinite(self.start_box_fraction) and self.start_box_fraction > 0
         ):
@@ -293,6 +303,32 @@ class Generator:
             final = np.tile(self.solution.final_state, (count, 1))
             norm = self.problem.transversality_velocity_costate_norm(lam[:, :3], lam[:, 3:6], final)
             lam[:, 3:6] *= (norm / np.linalg.norm(lam[:, 3:6], axis=1))[:, None]
+        return lam
+
+    def with_nominal_hamiltonian(self, final_costates: np.ndarray, iterations: int = 4):
+        """``final_costates`` (count, n) with l_v(tf) moved along d H / d l_v (the acceleration,
+        by the envelope theorem) until H(tf) is the nominal's, by Newton's method; rows whose
+        correction does not settle to 1e-9 of H's own scale (|H_nom| + |l_v| |a|) are NaN (the
+        bundle drops them)."""
+        if self.problem.time_optimal:
+            raise ValueError("the time-optimal cases hold H(tf) = 0 by transversality already")
+        n = self.n
+        lam = np.array(final_costates, dtype=float)
+        final = np.tile(self.solution.final_state, (len(lam), 1))
+        nominal = np.concatenate([self.solution.final_state, self.solution.final_costates])
+        target = float(self.problem.evaluate(nominal, self.solution.epsilon)["hamiltonian"])
+        for _ in range(iterations):
+            ev = self.problem.evaluate(np.hstack([final, lam]), self.solution.epsilon)
+            gradient = ev["rhs"][:, 3:6]
+            step = (target - ev["hamiltonian"]) / np.einsum("ij,ij->i", gradient, gradient)
+            lam[:, 3:6] += step[:, None] * gradient
+        ev = self.problem.evaluate(np.hstack([final, lam]), self.solution.epsilon)
+        scale = abs(target) + np.linalg.norm(lam[:, 3:6], axis=1) * np.linalg.norm(
+            ev["rhs"][:, 3:6], axis=1
+        )
+        lam[~(np.abs(ev["hamiltonian"] - target) <= 1e-9 * scale)] = np.nan
+        if n == 7:
+            lam[:, 6] = np.where(np.isnan(lam[:, 0]), np.nan, 0.0)
         return lam
 
     # -- one batch of backward integrations ----------------------------------------------------
@@ -498,6 +534,8 @@ class Generator:
             finals, durations = None, None
             if bundle.start_box_fraction is None:
                 lam = self.perturbed_final_costates(bundle.perturbation, batch, rng)
+                if bundle.hold_hamiltonian:
+                    lam = self.with_nominal_hamiltonian(lam)
             else:
                 lam, finals, durations = self.box_filling_parameters(
                     bundle.start_box_fraction, batch, duration, rng
