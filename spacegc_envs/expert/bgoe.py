@@ -8,6 +8,8 @@ see :meth:`Problem.transversality_velocity_costate_norm`), integrate the state-c
 backwards for a time of flight T, and keep the trajectory if its start lies in the box the
 environments' initial-condition errors cover (the paper's Table "Stochastic Errors"). A dataset is
 made of bundles, each one perturbation size and one time of flight (T = factor x nominal tf).
+A bundle with ``hold_hamiltonian`` also moves each perturbed l_v(tf) until H(tf) is the
+nominal's, so that all its extremals share one price of time (:class:`Bundle`).
 Every trajectory ends at the nominal final state: for Earth-Mars, Mars' state at the nominal
 arrival epoch (as in the paper: the dataset's target does not move), so T != tf shifts the
 departure epoch by tf - T.
