@@ -298,6 +298,13 @@ def main(argv: list[str] | None = None) -> None:
         help="number of the first round: a run continuing another (--init, --relabelled) numbers "
         "its rounds on, so that its episodes fly new training seeds",
     )
+    parser.add_argument(
+        "--hold-hamiltonian",
+        action="store_true",
+        help="mass cases with a fixed target: re-solve with a free time at the nominal's H "
+        "instead of H = 0 (the problem of BGOE bundles with hold_hamiltonian; 67P's nominal is "
+        "fixed-time, and its free-time problem has no optimum short of the nucleus)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("runs/dagger"))
@@ -318,6 +325,8 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--rounds, --first-round, --episodes and --states must be >= 1")
     if not 0.0 < args.relabelled_share < 1.0:
         parser.error(f"--relabelled-share must lie in (0, 1), got {args.relabelled_share!r}")
+    if args.hold_hamiltonian and (fixed_time or not scenario.has_mass):
+        parser.error(f"--hold-hamiltonian needs a mass case with a fixed target, not {name!r}")
     kinds = tuple(k.upper() for k in args.kinds)
     torch.set_num_threads(max(1, args.threads))
     env_id = ENV_IDS[name]
@@ -361,6 +370,10 @@ def main(argv: list[str] | None = None) -> None:
     n = problem.n
     if fixed_time:
         shooter = Shooter(problem, final_target=problem.target_state(solution.time_of_flight))
+    elif args.hold_hamiltonian:
+        nominal = np.concatenate([solution.initial_state, solution.initial_costates])
+        held = float(problem.evaluate(nominal, solution.epsilon)["hamiltonian"])
+        shooter = Shooter(problem, free_time=True, hamiltonian=held)
     else:
         shooter = Shooter(problem, free_time=True)
     integrator = problem.integrator()

@@ -249,6 +249,30 @@ def test_free_time_shooting_finds_the_paper_local_stationary_point():
         Shooter(load_solution("earth_mars").problem, free_time=True)
 
 
+def test_free_time_shooting_at_the_nominals_h_returns_the_fixed_time_nominal():
+    """67P's nominal is a fixed-time extremal (11.40 h, H != 0). Solved with a free time and the
+    condition H = H_nom, started 1e-4 off in tf and 1e-5 off in the costates (its map is so
+    sensitive that 1e-4 in the costates is out of Newton's reach), it is found again:
+    the re-solve that DAgger's held-H relabelling uses."""
+    from spacegc_envs.expert.shooting import Shooter
+
+    nominal = load_solution("67p")
+    problem = nominal.problem
+    z0 = np.concatenate([problem.x0, nominal.initial_costates])
+    h = float(problem.evaluate(z0, nominal.epsilon)["hamiltonian"])
+    assert abs(h) > 1e-6  # not a free-time optimum
+    shooter = Shooter(problem, free_time=True, hamiltonian=h)
+    guess = np.append(
+        nominal.initial_costates * (1 + 1e-5) / shooter.scale, nominal.time_of_flight * (1 + 1e-4)
+    )
+    result = shooter.solve(guess, nominal.epsilon, tol=1e-10)
+    assert result.success
+    assert abs(result.tf - nominal.time_of_flight) < 1e-6 * nominal.time_of_flight
+    np.testing.assert_allclose(result.costates0, nominal.initial_costates, rtol=1e-5, atol=1e-9)
+    with pytest.raises(ValueError, match="free-time problem only"):
+        Shooter(problem, hamiltonian=h)
+
+
 def test_family_search_records_and_the_reference_is_the_best_converged():
     from spacegc_envs.expert.search import _verdict, load_families
 

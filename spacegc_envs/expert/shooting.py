@@ -63,12 +63,22 @@ class Shooter:
         initial_state: np.ndarray | None = None,
         final_target: np.ndarray | None = None,
         free_time: bool = False,
+        hamiltonian: float = 0.0,
     ) -> None:
         """``initial_state`` (n,) replaces the scenario's start and ``final_target`` (6,) the
         target's state at tf (both non-dimensional), e.g. to re-solve from a BGOE start.
 
         ``free_time=True`` (mass cases) makes tf an unknown with the condition H = 0; the
-        target must then be fixed in the frame (its transversality condition is H(tf) = 0)."""
+        target must then be fixed in the frame (its transversality condition is H(tf) = 0).
+        With ``hamiltonian`` h the condition is H = h instead: the extremal of the same
+        objective with time priced at -h per unit (a fixed-time nominal's own H makes its
+        neighbours' re-solves extremals of the nominal's problem; see bgoe.Bundle's
+        ``hold_hamiltonian``)."""
+        if not math.isfinite(hamiltonian):
+            raise ValueError(f"hamiltonian must be finite, got {hamiltonian!r}")
+        if hamiltonian != 0.0 and (not free_time or problem.time_optimal):
+            raise ValueError("hamiltonian applies to the mass cases' free-time problem only")
+        self.hamiltonian = float(hamiltonian)
         self.problem = problem
         self.free_time = bool(free_time) or problem.time_optimal
         if self.free_time and not problem.time_optimal:
@@ -152,7 +162,7 @@ class Shooter:
                 jacobian[6, n] = rhs_f[13]
                 start = p.evaluate(np.concatenate([self.x0, lam0]), epsilon)
                 c_m = p.constants.mass_flow
-                residual[7] = float(start["hamiltonian"]) / c_m
+                residual[7] = (float(start["hamiltonian"]) - self.hamiltonian) / c_m
                 jacobian[7, :n] = start["rhs"][:n] * self.scale / c_m
         return residual, jacobian
 
