@@ -208,6 +208,8 @@ def test_an_environment_made_with_a_reward_velocity_fraction_pays_it_at_the_even
                 break
         assert info["converged"] and 400.0 < info["velocity_error_m_s"] < 500.0
         terminal[fraction] = (info["terminal_reward"], info["velocity_error_m_s"])
-    assert terminal[1.0][0] == 0.0
+    # The event stops the flight on the c_r sphere, to rounding: e_r / c_r - 1 is about 1e-14,
+    # and the paper's -log max(e_r / c_r, 1) is that much below zero.
+    assert terminal[1.0][0] == pytest.approx(0.0, abs=1e-12)
     reward, e_v = terminal[0.8]
     assert reward == pytest.approx(-math.log(e_v / 400.0), rel=1e-12)
