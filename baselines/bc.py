@@ -175,13 +175,13 @@ def bc_loss(
         if weights.get("switching_scale"):
             fitted = pre_activation[:, 0] + targets[:, 4] / weights["switching_std"]
             loss = weights.get("throttle", 1.0) * fitted**2
-        elif weights.get("smoothing_scale"):
-            throttle = 0.5 * (outputs[:, 0] + 1.0)
-            target = 0.5 * (1.0 - torch.tanh(targets[:, 4] / weights["smoothing_scale"]))
-            loss = weights.get("throttle", 1.0) * (throttle - target) ** 2
         else:
+            if weights.get("smoothing_scale"):
+                target = 0.5 * (1.0 - torch.tanh(targets[:, 4] / weights["smoothing_scale"]))
+            else:
+                target = targets[:, 0]
             throttle = 0.5 * (outputs[:, 0] + 1.0)
-            loss = weights.get("throttle", 1.0) * (throttle - targets[:, 0]) ** 2
+            loss = weights.get("throttle", 1.0) * (throttle - target) ** 2
         direction, target_direction = outputs[:, 1:4], targets[:, 1:4]
     else:
         loss = torch.zeros(outputs.shape[0], dtype=outputs.dtype)
@@ -378,20 +378,16 @@ def train(
         scheduler = None
     fuel = network.n_outputs == 4
     weights = loss_weights(recipe)
-    switching = "switching_scale" in weights
+    target_name = throttle_target(recipe)
+    if target_name != "throttle" and (not fuel or targets.shape[1] != 5):
+        raise ValueError(
+            f"loss.throttle_target {target_name!r} needs a mass case and targets with the "
+            "switching function (torch_dataset(..., with_switching=True))"
+        )
+    switching = target_name == "switching"
     if switching:
-        if not fuel or targets.shape[1] != 5:
-            raise ValueError(
-                "loss.throttle_target 'switching' needs a mass case and targets with the "
-                "switching function (torch_dataset(..., with_switching=True))"
-            )
         weights["switching_std"] = float(targets[train_indices, 4].double().std())
         body = module[:-1]  # the network up to its output tanh
-    if "smoothing_scale" in weights and (not fuel or targets.shape[1] != 5):
-        raise ValueError(
-            "loss.throttle_target 'smoothed' needs a mass case and targets with the switching "
-            "function (torch_dataset(..., with_switching=True))"
-        )
 
     def batch_loss(inputs: torch.Tensor, batch_targets: torch.Tensor) -> torch.Tensor:
         if switching:  # the throttle term needs the output layer's pre-activation

@@ -371,9 +371,7 @@ def main(argv: list[str] | None = None) -> None:
     if fixed_time:
         shooter = Shooter(problem, final_target=problem.target_state(solution.time_of_flight))
     elif args.hold_hamiltonian:
-        nominal = np.concatenate([solution.initial_state, solution.initial_costates])
-        held = float(problem.evaluate(nominal, solution.epsilon)["hamiltonian"])
-        shooter = Shooter(problem, free_time=True, hamiltonian=held)
+        shooter = Shooter(problem, free_time=True, hamiltonian=solution.hamiltonian)
     else:
         shooter = Shooter(problem, free_time=True)
     integrator = problem.integrator()

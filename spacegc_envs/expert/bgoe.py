@@ -309,16 +309,15 @@ class Generator:
 
     def with_nominal_hamiltonian(self, final_costates: np.ndarray, iterations: int = 4):
         """``final_costates`` (count, n) with l_v(tf) moved along d H / d l_v (the acceleration,
-        by the envelope theorem) until H(tf) is the nominal's, by Newton's method; rows whose
-        correction does not settle to 1e-9 of H's own scale (|H_nom| + |l_v| |a|) are NaN (the
-        bundle drops them)."""
+        by the envelope theorem) until H(tf) is the nominal's (``Solution.hamiltonian``), by
+        Newton's method; rows whose correction does not settle to 1e-9 of H's own scale
+        (|H_nom| + |l_v| |a|) are NaN (the bundle drops them)."""
         if self.problem.time_optimal:
             raise ValueError("the time-optimal cases hold H(tf) = 0 by transversality already")
         n = self.n
         lam = np.array(final_costates, dtype=float)
         final = np.tile(self.solution.final_state, (len(lam), 1))
-        nominal = np.concatenate([self.solution.final_state, self.solution.final_costates])
-        target = float(self.problem.evaluate(nominal, self.solution.epsilon)["hamiltonian"])
+        target = self.solution.hamiltonian
         for _ in range(iterations):
             ev = self.problem.evaluate(np.hstack([final, lam]), self.solution.epsilon)
             gradient = ev["rhs"][:, 3:6]
