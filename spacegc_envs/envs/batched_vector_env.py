@@ -10,7 +10,10 @@ bounding sphere) in one ``heyoka.taylor_adaptive_batch`` of ``num_envs`` columns
 column i; a landing's near-surface stage (the surface network's event, the expensive one) in a
 pool of batch integrators of :func:`near_stage_width` columns, whose columns lanes take as they
 enter the stage and give back as they leave it, so that the few lanes near the surface at any
-time share one or two batch steps (:class:`~spacegc_envs.envs.vector_lanes.StagePool`). Each
+time share one or two batch steps (:class:`~spacegc_envs.envs.vector_lanes.StagePool`); in
+zero-order hold each pool batch has a screened twin without the surface event, which takes a
+near-surface lane's step when the screen clears it (:mod:`spacegc_envs.envs.surface_screen`), the
+pool batch taking the others from their step's start. Each
 sub-environment's stage integrators are :class:`~spacegc_envs.envs.vector_lanes.BatchLane`
 columns: its own code reads and writes the batch directly.
 
@@ -167,13 +170,19 @@ class BatchedVectorEnv(VectorEnv):
         self._pool = None
         if len(stages) == 2:
             width = near_stage_width(num_envs)
+            count = -(-num_envs // width)
+            twins = None
+            if first._twins[1] is not None:
+                twins = [
+                    first._make_stage_integrator(1, batch_size=width, screened=True)
+                    for _ in range(count)
+                ]
             self._pool = StagePool(
-                [
-                    first._make_stage_integrator(1, batch_size=width)
-                    for _ in range(-(-num_envs // width))
-                ],
+                [first._make_stage_integrator(1, batch_size=width) for _ in range(count)],
                 table,
+                twins,
             )
+            self._screen = stages[1].screen
         # Each lane takes its environment's state, time and parameters when it is put in.
         for i, env in enumerate(self._bases):
             env.attach_lane(table, i, self._pool)
@@ -518,14 +527,59 @@ class BatchedVectorEnv(VectorEnv):
                         chosen = near[lanes]
                         if chosen.any():
                             lanes = lanes[chosen]
-                            outcomes = propagate_columns(
-                                batch, columns[chosen], t_next[lanes], limit
-                            )
+                            twin = self._pool.twin(batch)
+                            if twin is None:
+                                outcomes = propagate_columns(
+                                    batch, columns[chosen], t_next[lanes], limit
+                                )
+                            else:
+                                outcomes = self._propagate_screened(
+                                    batch, twin, columns[chosen], t_next[lanes]
+                                )
                             self._settle(1, lanes, outcomes, codes, pending)
         raise RuntimeError(
             f"lanes {np.flatnonzero(pending).tolist()} changed stage more than {_MAX_HANDOVERS} "
             "times in one step"
         )
+
+    def _propagate_screened(self, batch, twin, columns, targets: np.ndarray):
+        """``propagate_columns(batch, columns, targets)`` for a near-surface batch, screened
+        (envs/surface_screen.py): one Taylor step of the columns in the ``twin`` batch (without
+        the surface event); the columns that reached their targets in it and whose step the
+        screen clears keep it, the others go from their step's start in ``batch``. In zero-order
+        hold a step is one Taylor step, so an action step with more is taken in ``batch``."""
+        twin.set_dtime(*batch.dtime)
+        twin.state[:] = batch.state
+        twin.pars[:] = batch.pars
+        step_targets = twin.time.copy()
+        step_targets[columns] = targets
+        twin.propagate_until(step_targets, max_steps=1, write_tc=True)
+        cleared = twin.time[columns] == targets
+        if not cleared.all():
+            # Short of the target: more Taylor steps to go, or one of the twin's events fired
+            # (whose cooldown would hide it at the next use of the twin).
+            twin.reset_cooldowns()
+        if cleared.any():
+            cleared[cleared] = self._screen.clears(
+                twin.tc[:, :, columns[cleared]], twin.last_h[columns[cleared]]
+            )
+        if not cleared.any():
+            return propagate_columns(batch, columns, targets, self._taylor_step_limit)
+        kept = columns[cleared]
+        high, low = (np.array(part) for part in batch.dtime)
+        twin_high, twin_low = twin.dtime
+        high[kept], low[kept] = twin_high[kept], twin_low[kept]
+        batch.set_dtime(high, low)
+        batch.state[:, kept] = twin.state[:, kept]
+        if cleared.all():
+            return None
+        rest = np.flatnonzero(~cleared)
+        codes = propagate_columns(batch, columns[rest], targets[rest], self._taylor_step_limit)
+        if codes is None:
+            return None
+        outcomes = np.full(len(columns), TIME_LIMIT, dtype=np.int64)
+        outcomes[rest] = codes
+        return outcomes
 
     def _pool_in_use(self) -> bool:
         return self._pool is not None and bool(self._pool.occupancy())

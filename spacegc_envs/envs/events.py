@@ -15,7 +15,9 @@ everywhere, even 100 km from the body. Far from the body (stage 0) the only even
 the body's bounding sphere (a radius that contains the whole event level set) and escaping; on
 entering, the environment hands the state over to stage 1, which carries the surface event and
 an exit event that hands it back. Both stages are compiled once; the hand-over happens at an
-event, so it is exact, and the episode is the same as with one integrator.
+event, so it is exact, and the episode is the same as with one integrator. Most near-surface
+steps are screened (:mod:`spacegc_envs.envs.surface_screen`): taken without the surface event
+where the step's Taylor polynomial provably stays above the event's level.
 
 The exit sphere is larger than the entry sphere by :data:`EXIT_SPHERE_MARGIN` (relative).
 On one sphere, a lander handed back to stage 0 would start on the entry event's zero, where
@@ -56,6 +58,15 @@ class Stage:
     # Heyoka's compact mode for this stage's integrator: on for a network event (it compiles in
     # seconds instead of minutes, for a somewhat slower step).
     compact_mode: bool = False
+    # The near-surface stage's screen (envs/surface_screen.py): steps proven to stay above the
+    # surface event's level run in a twin integrator without it (the stage's first event).
+    screen: object | None = None
+
+    @property
+    def screened_events(self) -> list:
+        """The events of the screened twin integrator: all but the surface event (the first);
+        the twin's event k is the stage's event k + 1."""
+        return self.events[1:]
 
 
 @dataclass(frozen=True)
@@ -86,6 +97,14 @@ def _bounding_radius_cached(body: str, level_m: float) -> float:
     from spacegc_envs.bodies import load_shipped_model
 
     return bounding_radius_m(load_shipped_model(body), level_m)
+
+
+@functools.lru_cache(maxsize=16)
+def _surface_screen(body: str, level_m: float, length_m: float):
+    from spacegc_envs.bodies import load_shipped_model
+    from spacegc_envs.envs.surface_screen import SurfaceScreen
+
+    return SurfaceScreen(load_shipped_model(body), level_m, length_m)
 
 
 def bounding_radius_m(
@@ -166,5 +185,6 @@ def build_terminal_events(scenario: Scenario, target) -> TerminalEvents:
         [surface, (outside, positive), *crash_events],
         (TARGET_EVENT, f"{STAGE_SWITCH_PREFIX}0", *crash_outcomes),
         compact_mode=True,
+        screen=_surface_screen(scenario.event.body, level_m, length_m),
     )
     return TerminalEvents([far, near], level_m, model, bound)

@@ -90,8 +90,14 @@ class SpacecraftGuidanceEnv(gym.Env):
     ``integrator_compact_mode`` (heyoka's compact mode for the control; default on in integrated
     mode, where it compiles the network in ~1 s; ``False`` there compiles for ~30 s once per
     machine, kept in heyoka's disk cache, for steps about twice as fast; the landings'
-    near-surface stage, with its surface-network event, is always compact), and any field of
-    :class:`Scenario` as a keyword (``thrust_newton=...``, ``action_interval_s=...``,
+    near-surface stage, with its surface-network event, is always compact),
+    ``integrator_step_limit`` (Taylor steps per environment step before the episode ends with
+    ``"integration_step_limit"``), ``integrator_surface_screening`` (default on: a landing's
+    near-surface Taylor steps that provably stay above the surface event's level are taken
+    without the surface network's event, 1.4x to 2.7x faster landing episodes in zero-order
+    hold; the episodes agree with unscreened ones to rounding: see
+    :mod:`spacegc_envs.envs.surface_screen`; not in integrated mode, where it does not pay),
+    and any field of :class:`Scenario` as a keyword (``thrust_newton=...``, ``action_interval_s=...``,
     ``time_of_flight_limit_s=...``, ...), validated when the environment is made.
     """
 
@@ -110,6 +116,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         integrator_tolerance: float | None = None,
         integrator_compact_mode: bool | None = None,
         integrator_step_limit: int = DEFAULT_INTEGRATOR_STEP_LIMIT,
+        integrator_surface_screening: bool = True,
         **scenario_options: Any,
     ) -> None:
         if scenario is None:
@@ -170,6 +177,16 @@ class SpacecraftGuidanceEnv(gym.Env):
         ]
         self._integrators = [
             self._make_stage_integrator(stage) for stage in range(len(self.terminal_events.stages))
+        ]
+        # A screened stage's twin without the surface event (envs/surface_screen.py). Not with
+        # a network in the equations of motion: there the twin's Taylor step costs as much as
+        # the one with the event (measured: docs/step_cost.md).
+        self._surface_screening = bool(integrator_surface_screening) and not integrated
+        self._twins = [
+            self._make_stage_integrator(stage, screened=True)
+            if stage_events.screen is not None and self._surface_screening
+            else None
+            for stage, stage_events in enumerate(self.terminal_events.stages)
         ]
         self._stage = 0
         self._integrator = self._integrators[0]
@@ -245,18 +262,66 @@ class SpacecraftGuidanceEnv(gym.Env):
     def _propagate(self, t: float) -> int:
         """Integrate the active stage to ``t`` (at most ``integrator_step_limit`` Taylor steps);
         heyoka's outcome. When rendering, the path in between is kept, sampled densely."""
-        integrator = self._integrator
+        if self._twins[self._stage] is not None:
+            return self._propagate_screened(t)
+        return self._propagate_in(self._integrator, t, self._taylor_step_limit)
+
+    def _propagate_in(self, integrator, t: float, max_steps: int) -> int:
+        """:meth:`_propagate` in ``integrator``, in at most ``max_steps`` Taylor steps."""
         # A batched vector env's lane has no continuous output: its path is kept per step only.
         if self.render_mode is None or not getattr(integrator, "continuous_output", True):
-            return _code(integrator.propagate_until(t, max_steps=self._taylor_step_limit)[0])
+            return _code(integrator.propagate_until(t, max_steps=max_steps)[0])
         t0 = integrator.time
-        result = integrator.propagate_until(t, max_steps=self._taylor_step_limit, c_output=True)
-        if result[4] is not None and integrator.time > t0:
+        result = integrator.propagate_until(t, max_steps=max_steps, c_output=True)
+        self._keep_path(result, t0, integrator.time)
+        return _code(result[0])
+
+    def _keep_path(self, result, t0: float, t1: float) -> None:
+        """Append the path of a propagation from ``t0`` to ``t1`` (heyoka's ``result``, with its
+        continuous output) to the rendered trajectory."""
+        if result[4] is not None and t1 > t0:
             # Eight points per Taylor step: smooth at any zoom of the figure.
             count = min(8 * max(int(result[3]), 1), 512)
-            times = np.linspace(t0, integrator.time, count + 1)[1:-1]
+            times = np.linspace(t0, t1, count + 1)[1:-1]
             self._trajectory.extend(result[4](times))
-        return _code(result[0])
+
+    def _propagate_screened(self, t: float) -> int:
+        """:meth:`_propagate` in a screened stage (envs/surface_screen.py): Taylor step by
+        Taylor step in the twin integrator without the surface event while the screen clears
+        each step; from the first step it does not clear (or that ends on one of the twin's
+        events), the rest of the integration in the stage's own integrator, from that step's
+        start."""
+        exact, twin = self._integrator, self._twins[self._stage]
+        screen = self.terminal_events.stages[self._stage].screen
+        rendering = self.render_mode is not None
+        twin.pars[:] = exact.pars
+        twin.dtime = exact.dtime
+        twin.state[:] = exact.state
+        start = None  # the step's start, once the twin has moved past the stage integrator
+        for taken in range(self._taylor_step_limit):
+            t0 = twin.time
+            result = twin.propagate_until(t, max_steps=1, write_tc=True, c_output=rendering)
+            outcome = _code(result[0])
+            stepped = outcome == _TIME_LIMIT or outcome == _STEP_LIMIT
+            if not stepped or not screen.clears(twin.tc, twin.last_h):
+                if not stepped:
+                    # A fired event's cooldown would hide it at the next use of the twin.
+                    twin.reset_cooldowns()
+                if start is not None:
+                    exact.dtime, exact.state[:] = start
+                return self._propagate_in(exact, t, self._taylor_step_limit - taken)
+            if rendering:
+                self._keep_path(result, t0, twin.time)
+                if outcome == _STEP_LIMIT:
+                    self._trajectory.append(twin.state.copy())
+            if outcome == _TIME_LIMIT:
+                break
+            start = (twin.dtime, twin.state.copy())
+        else:
+            outcome = _STEP_LIMIT
+        exact.dtime = twin.dtime
+        exact.state[:] = twin.state
+        return outcome
 
     # The three parts of a step, so that the batched vector environment can integrate many
     # environments' first part in one SIMD integrator (envs/batched_vector_env.py).
@@ -357,8 +422,12 @@ class SpacecraftGuidanceEnv(gym.Env):
         state = self._state[: self._dimension] if observation is None else observation
         return policy.mean_action(np.asarray(state, dtype=np.float64))
 
-    def _make_stage_integrator(self, stage: int, batch_size: int | None = None):
-        """A (batch) integrator of event stage ``stage`` with this environment's options."""
+    def _make_stage_integrator(
+        self, stage: int, batch_size: int | None = None, screened: bool = False
+    ):
+        """A (batch) integrator of event stage ``stage`` with this environment's options
+        (``screened``: the screened twin, without the surface event)."""
+        events = self.terminal_events.stages[stage]
         key = (
             self.scenario,
             self.control_mode,
@@ -367,6 +436,7 @@ class SpacecraftGuidanceEnv(gym.Env):
             self._stage_compact_modes[stage],
             stage,
             batch_size,
+            screened,
         )
         template = _INTEGRATOR_TEMPLATES.get(key)
         if template is None:
@@ -375,7 +445,7 @@ class SpacecraftGuidanceEnv(gym.Env):
                 self.constants,
                 throttle=throttle,
                 direction=direction,
-                terminal_events=self.terminal_events.stages[stage].events,
+                terminal_events=events.screened_events if screened else events.events,
                 tolerance=self._integrator_tolerance,
                 compact_mode=self._stage_compact_modes[stage],
                 batch_size=batch_size,

@@ -156,8 +156,10 @@ class StagePool:
     its columns (SIMD). A lane's integration does not depend on the column or the other lanes
     (tested), so where it sits changes nothing in its episode."""
 
-    def __init__(self, batches: list, table: LaneTable) -> None:
+    def __init__(self, batches: list, table: LaneTable, twins: list | None = None) -> None:
         self.batches = batches
+        # Each batch's screened twin (without the surface event), or None.
+        self.twins = twins
         self.width = batches[0].batch_size
         self.owner = np.full((len(batches), self.width), -1, dtype=np.int64)
         self.table = table
@@ -178,6 +180,15 @@ class StagePool:
         self.owner[k, j] = -1
         self.table.pool_batch[lane] = self.table.pool_column[lane] = -1
         self._occupancy = None
+
+    def twin(self, batch):
+        """``batch``'s screened twin, or ``None`` without screening."""
+        if self.twins is None:
+            return None
+        for candidate, twin in zip(self.batches, self.twins, strict=True):
+            if candidate is batch:
+                return twin
+        raise ValueError("not a batch of this pool")
 
     def occupancy(self) -> list[tuple[Any, np.ndarray, np.ndarray]]:
         """``(batch, columns, lanes)`` of each batch integrator with lanes in it (kept until a
@@ -230,6 +241,8 @@ class LaneEnvMixin:
         stage, needs_reset, steps = self._stage, self._needs_reset, self._steps
         self._lane_table, self._lane_index, self._lane_pool = table, index, pool
         self._stage, self._needs_reset, self._steps = stage, needs_reset, steps
+        # The vector env screens its near-surface columns itself, in twin batches.
+        self._twins = [None] * len(self._twins)
         self._record_actuator()
 
     def _record_actuator(self) -> None:
