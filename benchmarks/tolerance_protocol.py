@@ -42,9 +42,12 @@ def _policy_of(env_id: str, requested: str | None) -> str:
     return "bc" if ("bc", scenario_name_of_env_id(env_id)) in available() else "zemzev"
 
 
-def fly_split(env_id, policy, kinds, samples, split, tolerance):
-    """(results by (kind, sample), CPU s) of one split flown at ``tolerance`` (None: default)."""
-    env_kwargs = {} if tolerance is None else {"integrator_tolerance": tolerance}
+def fly_split(env_id, policy, kinds, samples, split, tolerance, env_kwargs=None):
+    """(results by (kind, sample), CPU s) of one split flown at ``tolerance`` (None: default),
+    with ``env_kwargs`` besides."""
+    env_kwargs = dict(env_kwargs or {})
+    if tolerance is not None:
+        env_kwargs["integrator_tolerance"] = tolerance
     integrated_kinds = tuple(k for k in kinds if k in CURRENT_PROTOCOL.integrated_kinds)
 
     def run(n):

@@ -127,6 +127,22 @@ def test_tolerance_protocol_compares_the_protocol_episodes(capsys):
         bench.main(["--envs", "gtoc11", "--tolerances", "2"])
 
 
+def test_surface_screening_compares_the_protocol_landings(capsys):
+    bench = load_benchmark("surface_screening.py")
+    arguments = ["--envs", "67p", "--samples", "2", "--split", "dev", "--repeats", "1"]
+    bench.main([*arguments, "--lanes", "2", "--vector-steps", "3"])
+    out = capsys.readouterr().out
+    assert "policy ppo" in out, out
+    assert "make_vec(2), zero-order hold, ppo network: screened" in out, out
+    rows = [line.strip("| ").split(" | ") for line in out.splitlines() if line.startswith("| ")]
+    rows = [r for r in rows if r[0] in ("ZOH", "OD", "EX")]
+    assert [r[0] for r in rows] == ["ZOH", "OD", "EX"], out
+    # Same outcomes and verdicts; differences, where any, at rounding.
+    assert all(r[1] == "2" and r[2] == "0" and r[3] == "0" for r in rows), out
+    assert all(float(r[6]) < 1e-6 for r in rows), out
+    assert "screened:" in out and "unscreened:" in out
+
+
 def test_integrated_speed_table(capsys):
     load_benchmark("integrated_speed.py").main(
         [
