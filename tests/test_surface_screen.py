@@ -216,3 +216,31 @@ def test_a_rendered_landing_is_the_same_episode_and_keeps_its_near_surface_path(
     # The dense path goes on inside the bounding sphere (screened steps keep theirs too).
     assert inside.sum() > 10
     assert np.allclose(path[-1], b[0], rtol=0, atol=1e-15)
+
+
+def test_the_twins_taylor_coefficients_are_those_of_the_step_just_taken():
+    """What the screen relies on: after one Taylor step with ``write_tc``, ``tc`` holds the
+    step's expansion about its start (scalar and batch), which reproduces the new state at
+    ``last_h``."""
+    env = gym.make("SpaceGC/Psyche-v0").unwrapped
+    start = np.array([0.9, 0.5, 0.3, 0.1, 0.1, 0.1, 1.0])
+    twin = env._twins[1]
+    twin.state[:], twin.pars[:], twin.time = start, [0.5, 1.0, 0.0, 0.0], 0.0
+    twin.propagate_until(env._step_interval, max_steps=1, write_tc=True)
+    tc, h = np.array(twin.tc), twin.last_h
+    powers = h ** np.arange(tc.shape[1])
+    assert np.array_equal(tc[:, 0], start)
+    np.testing.assert_allclose(tc @ powers, twin.state, rtol=0, atol=1e-15)
+
+    batch = gym.make_vec("SpaceGC/Psyche-v0", num_envs=32).unwrapped._pool.twins[0]
+    width = batch.batch_size
+    states = np.tile(start[:, None], (1, width))
+    states[0] += np.linspace(0.0, 0.01, width)
+    batch.state[:], batch.pars[:] = states, np.array([[0.5], [1.0], [0.0], [0.0]])
+    batch.set_time(np.zeros(width))
+    batch.propagate_until(np.full(width, env._step_interval), max_steps=1, write_tc=True)
+    tc, h = np.array(batch.tc), np.array(batch.last_h)
+    assert np.array_equal(tc[:, 0, :], states)
+    for j in range(width):
+        powers = h[j] ** np.arange(tc.shape[1])
+        np.testing.assert_allclose(tc[:, :, j] @ powers, batch.state[:, j], rtol=0, atol=1e-15)
