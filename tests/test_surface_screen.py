@@ -244,3 +244,9 @@ def test_the_twins_taylor_coefficients_are_those_of_the_step_just_taken():
     for j in range(width):
         powers = h[j] ** np.arange(tc.shape[1])
         np.testing.assert_allclose(tc[:, :, j] @ powers, batch.state[:, j], rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("value", ["no", 0, None])
+def test_the_screening_option_must_be_a_bool(value):
+    with pytest.raises(ValueError, match="integrator_surface_screening must be True or False"):
+        gym.make("SpaceGC/Psyche-v0", integrator_surface_screening=value)

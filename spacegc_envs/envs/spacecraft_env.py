@@ -141,6 +141,11 @@ class SpacecraftGuidanceEnv(gym.Env):
                 f"integrator_step_limit must be a positive int, got {integrator_step_limit!r}"
             )
         self._taylor_step_limit = integrator_step_limit
+        if not isinstance(integrator_surface_screening, bool):
+            raise ValueError(
+                f"integrator_surface_screening must be True or False, got "
+                f"{integrator_surface_screening!r}"
+            )
         self.render_mode = render_mode
         self.control_mode = control_mode
 
@@ -181,7 +186,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         # A screened stage's twin without the surface event (envs/surface_screen.py). Not with
         # a network in the equations of motion: there the twin's Taylor step costs as much as
         # the one with the event (measured: docs/step_cost.md).
-        self._surface_screening = bool(integrator_surface_screening) and not integrated
+        self._surface_screening = integrator_surface_screening and not integrated
         self._twins = [
             self._make_stage_integrator(stage, screened=True)
             if stage_events.screen is not None and self._surface_screening
