@@ -33,13 +33,15 @@ from __future__ import annotations
 import heyoka as hy
 import numpy as np
 
-# Sample intervals per Taylor step. On Psyche with random actions (509 near-surface steps),
-# cleared: 84 % at 4 intervals, 86 % at 8, 90 % at 16, 93 % at 32; the rest are the landing steps
-# and steps within a few step lengths of the surface.
+# Sample intervals per Taylor step, first and second pass. On Psyche with random actions (509
+# near-surface steps), cleared: 84 % at 4 intervals, 86 % at 8, 90 % at 16, 93 % at 32; the rest
+# are the landing steps and steps within a few step lengths of the surface. 16 samples fill two
+# AVX-512 vectors. The second pass, four times finer, is for steps whose samples are all above
+# the level but not by the first pass's reach: long steps over 67P, whose bound is 34.
 SCREEN_INTERVALS = 15
+REFINED_INTERVALS = 63
 # Altitude margin in mean radii (Psyche: 1.1 mm; 67P: 16 um).
 SCREEN_MARGIN = 1e-8
-COMPACT = True
 
 
 class SurfaceScreen:
@@ -47,27 +49,38 @@ class SurfaceScreen:
 
     ``model``: the :class:`~spacegc_envs.bodies.surface_model.SurfaceModel`; ``level_m``: the
     event's altitude; ``length_m``: the integrator's length unit (its positions and Taylor
-    coefficients are non-dimensional); ``intervals``: ``K``."""
+    coefficients are non-dimensional); ``intervals``: ``K`` of the first pass, ``refined`` of
+    the second (0: none)."""
 
-    def __init__(self, model, level_m: float, length_m: float, intervals: int = SCREEN_INTERVALS):
-        if not isinstance(intervals, int) or intervals < 1:
-            raise ValueError(f"intervals must be a positive int, got {intervals!r}")
+    def __init__(
+        self,
+        model,
+        level_m: float,
+        length_m: float,
+        intervals: int = SCREEN_INTERVALS,
+        refined: int = REFINED_INTERVALS,
+    ):
+        for name, value, least in (("intervals", intervals, 1), ("refined", refined, 0)):
+            if not isinstance(value, int) or value < least:
+                raise ValueError(f"{name} must be an int >= {least}, got {value!r}")
         self.model, self.level_m, self.length_m = model, float(level_m), float(length_m)
         self.lipschitz = float(model.gradient_bound())
         self.margin_m = SCREEN_MARGIN * model.mean_radius_m
-        self.intervals = intervals
-        self._fractions = np.linspace(0.0, 1.0, intervals + 1)
-        # Compiled at the first screening of a Taylor order (about a second), not when an
-        # environment is made; not pickled.
+        self.intervals, self.refined = intervals, refined
+        self._fractions = {k: np.linspace(0.0, 1.0, k + 1) for k in (intervals, refined) if k}
+        # Compiled at the first screening of a Taylor order (a fraction of a second), not when
+        # an environment is made; not pickled.
         self._functions: dict[int, object] = {}
+        self._buffers: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def __getstate__(self) -> dict:
-        return {**self.__dict__, "_functions": {}}
+        return {**self.__dict__, "_functions": {}, "_buffers": {}}
 
     def _function(self, order: int):
         """cfunc of one sample: inputs the 3 (order + 1) position coefficients (x's first),
-        parameters (tau, h); output the altitude's excess over the level less the reach
-        ``L V h / (2K)`` and the margin: positive at every sample clears the step."""
+        parameters (tau, h); outputs the altitude's excess over the level less the margin, and
+        the step's travel bound ``L V h``: a sample clears its neighbourhood of ``h / (2K)``
+        when the first exceeds the second over 2K."""
         function = self._functions.get(order)
         if function is None:
             n = order + 1
@@ -85,17 +98,24 @@ class SurfaceScreen:
                 for k in range(order - 1, 0, -1):
                     bound = bound * h + k * hy.sqrt(coefficients[k] * coefficients[k])
                 speed.append(bound)
-            reach = (
-                self.lipschitz
-                * self.length_m
-                * hy.sqrt(hy.sum([s * s for s in speed]))
-                * h
-                / (2 * self.intervals)
-            )
-            excess = self.model.altitude_expression(*position) - self.level_m
-            function = hy.cfunc([excess - reach - self.margin_m], list(c), compact_mode=COMPACT)
+            travel = self.lipschitz * self.length_m * hy.sqrt(hy.sum([v * v for v in speed])) * h
+            excess = self.model.altitude_expression(*position) - self.level_m - self.margin_m
+            function = hy.cfunc([excess, travel], list(c), compact_mode=True)
             self._functions[order] = function
         return function
+
+    def _margins(self, function, coefficients: np.ndarray, h: np.ndarray, intervals: int):
+        """(excess, travel / 2K) at the samples of ``intervals`` of each column: two arrays
+        (columns, K + 1). ``coefficients``: (3 (order + 1), columns)."""
+        fractions = self._fractions[intervals]
+        samples = intervals + 1
+        columns = coefficients.shape[1]
+        inputs = np.repeat(coefficients, samples, axis=1)
+        pars = np.empty((2, columns * samples))
+        pars[0] = np.multiply.outer(h, fractions).ravel()
+        pars[1] = np.repeat(h, samples)
+        out = function(inputs, pars=pars)
+        return out[0].reshape(columns, samples), out[1].reshape(columns, samples) / (2 * intervals)
 
     def clears(self, tc: np.ndarray, h: np.ndarray | float) -> np.ndarray | bool:
         """Whether each step stays above the level: ``tc`` the integrator's Taylor coefficients,
@@ -103,20 +123,41 @@ class SurfaceScreen:
         ``h`` the steps' lengths (non-dimensional; a float or one per column)."""
         order = tc.shape[1] - 1
         function = self._function(order)
-        samples = self.intervals + 1
+        coefficients = tc[:3].reshape(3 * (order + 1), -1)
         if tc.ndim == 2:
-            inputs = np.empty((3 * (order + 1), samples))
-            inputs[:] = tc[:3].reshape(-1, 1)
-            pars = np.empty((2, samples))
-            np.multiply(self._fractions, h, out=pars[0])
-            pars[1] = h
-            # NaN compares False: not cleared.
-            return bool((function(inputs, pars=pars) > 0.0).all())
-        columns = tc.shape[2]
+            return self._clears_one(function, coefficients, float(h), order)
         h = np.asarray(h, dtype=float)
-        inputs = np.repeat(tc[:3].reshape(3 * (order + 1), columns), samples, axis=1)
-        pars = np.empty((2, columns * samples))
-        pars[0] = np.multiply.outer(h, self._fractions).ravel()
-        pars[1] = np.repeat(h, samples)
-        margins = function(inputs, pars=pars).reshape(columns, samples)
-        return (margins > 0.0).all(axis=1)
+        excess, reach = self._margins(function, coefficients, h, self.intervals)
+        # NaN compares False: not cleared.
+        cleared = (excess > reach).all(axis=1)
+        if self.refined:
+            # Every sample above the level, but not by the reach: look closer.
+            closer = ~cleared & (excess > 0.0).all(axis=1)
+            if closer.any():
+                excess, reach = self._margins(
+                    function, coefficients[:, closer], h[closer], self.refined
+                )
+                cleared[closer] = (excess > reach).all(axis=1)
+        return cleared
+
+    def _clears_one(self, function, coefficients: np.ndarray, h: float, order: int) -> bool:
+        """:meth:`clears` of one step, in buffers kept between calls (the scalar environment's
+        every near-surface step: a third of the batch path's numpy calls)."""
+        buffers = self._buffers.get(order)
+        if buffers is None:
+            samples = self.intervals + 1
+            buffers = (np.empty((len(coefficients), samples)), np.empty((2, samples)))
+            self._buffers[order] = buffers
+        inputs, pars = buffers
+        inputs[:] = coefficients
+        np.multiply(self._fractions[self.intervals], h, out=pars[0])
+        pars[1] = h
+        out = function(inputs, pars=pars)
+        excess = out[0]
+        # NaN compares False: not cleared.
+        if (excess > out[1, 0] / (2 * self.intervals)).all():
+            return True
+        if not self.refined or not (excess > 0.0).all():
+            return False
+        excess, reach = self._margins(function, coefficients, np.array([h]), self.refined)
+        return bool((excess > reach).all())
