@@ -94,8 +94,8 @@ class SpacecraftGuidanceEnv(gym.Env):
     ``integrator_step_limit`` (Taylor steps per environment step before the episode ends with
     ``"integration_step_limit"``), ``integrator_surface_screening`` (default on: a landing's
     near-surface Taylor steps that provably stay above the surface event's level are taken
-    without the surface network's event, 1.4x to 2.7x faster landing episodes in zero-order
-    hold; the episodes agree with unscreened ones to rounding: see
+    without the surface network's event: 67P's landing episodes in zero-order hold two to four
+    times faster; the episodes agree with unscreened ones to rounding: see
     :mod:`spacegc_envs.envs.surface_screen`; not in integrated mode, where it does not pay),
     and any field of :class:`Scenario` as a keyword (``thrust_newton=...``, ``action_interval_s=...``,
     ``time_of_flight_limit_s=...``, ...), validated when the environment is made.

@@ -25,7 +25,9 @@ h^(k-1))_xyz|``. Every time in the step is within ``h / (2K)`` of one of the ``K
 ``tau_j = j h / K``, so the altitude stays above the level if every sample's excess over it is
 above ``L V h / (2K)`` plus a margin (``1e-8`` mean radii, for the rounding of the evaluations).
 One compiled heyoka function evaluates the polynomial and the altitude at all samples of all
-steps, in SIMD lanes.
+steps, in SIMD lanes. A step whose ``K + 1 = 16`` samples are all above the level, but not all by
+the reach, gets a second pass with ``K = 63``: on 67P (``L`` = 34, steps of up to 1,116 s) the
+first pass alone leaves most descending steps to the event integrator.
 """
 
 from __future__ import annotations
