@@ -560,19 +560,21 @@ class BatchedVectorEnv(VectorEnv):
             # (whose cooldown would hide it at the next use of the twin).
             twin.reset_cooldowns()
         if cleared.any():
-            cleared[cleared] = self._screen.clears(
-                twin.tc[:, :, columns[cleared]], twin.last_h[columns[cleared]]
-            )
+            stepped = columns[cleared]
+            cleared[cleared] = self._screen.clears(twin.tc[:3, :, stepped], twin.last_h[stepped])
         if not cleared.any():
             return propagate_columns(batch, columns, targets, self._taylor_step_limit)
+        if cleared.all():
+            # The twin's other columns were held where the batch's are.
+            batch.set_dtime(*twin.dtime)
+            batch.state[:, columns] = twin.state[:, columns]
+            return None
         kept = columns[cleared]
         high, low = (np.array(part) for part in batch.dtime)
         twin_high, twin_low = twin.dtime
         high[kept], low[kept] = twin_high[kept], twin_low[kept]
         batch.set_dtime(high, low)
         batch.state[:, kept] = twin.state[:, kept]
-        if cleared.all():
-            return None
         rest = np.flatnonzero(~cleared)
         codes = propagate_columns(batch, columns[rest], targets[rest], self._taylor_step_limit)
         if codes is None:

@@ -73,7 +73,7 @@ class SurfaceScreen:
         # Compiled at the first screening of a Taylor order (a fraction of a second), not when
         # an environment is made; not pickled.
         self._functions: dict[int, object] = {}
-        self._buffers: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._buffers: dict = {}
 
     def __getstate__(self) -> dict:
         return {**self.__dict__, "_functions": {}, "_buffers": {}}
@@ -107,17 +107,22 @@ class SurfaceScreen:
         return function
 
     def _margins(self, function, coefficients: np.ndarray, h: np.ndarray, intervals: int):
-        """(excess, travel / 2K) at the samples of ``intervals`` of each column: two arrays
-        (columns, K + 1). ``coefficients``: (3 (order + 1), columns)."""
-        fractions = self._fractions[intervals]
+        """(excess (columns, K + 1), travel / 2K (columns,)) at the samples of ``intervals`` of
+        each column, in buffers kept between calls (views: read before the next call).
+        ``coefficients``: (3 (order + 1), columns)."""
+        rows, columns = coefficients.shape
         samples = intervals + 1
-        columns = coefficients.shape[1]
-        inputs = np.repeat(coefficients, samples, axis=1)
-        pars = np.empty((2, columns * samples))
-        pars[0] = np.multiply.outer(h, fractions).ravel()
-        pars[1] = np.repeat(h, samples)
+        key = (rows, columns, intervals)
+        buffers = self._buffers.get(key)
+        if buffers is None:
+            buffers = (np.empty((rows, columns * samples)), np.empty((2, columns * samples)))
+            self._buffers[key] = buffers
+        inputs, pars = buffers
+        inputs.reshape(rows, columns, samples)[:] = coefficients[:, :, None]
+        np.multiply.outer(h, self._fractions[intervals], out=pars[0].reshape(columns, samples))
+        pars[1].reshape(columns, samples)[:] = h[:, None]
         out = function(inputs, pars=pars)
-        return out[0].reshape(columns, samples), out[1].reshape(columns, samples) / (2 * intervals)
+        return out[0].reshape(columns, samples), out[1, ::samples] / (2 * intervals)
 
     def clears(self, tc: np.ndarray, h: np.ndarray | float) -> np.ndarray | bool:
         """Whether each step stays above the level: ``tc`` the integrator's Taylor coefficients,
@@ -131,20 +136,20 @@ class SurfaceScreen:
         h = np.asarray(h, dtype=float)
         excess, reach = self._margins(function, coefficients, h, self.intervals)
         # NaN compares False: not cleared.
-        cleared = (excess > reach).all(axis=1)
-        if self.refined:
+        cleared = (excess > reach[:, None]).all(axis=1)
+        if self.refined and not cleared.all():
             # Every sample above the level, but not by the reach: look closer.
             closer = ~cleared & (excess > 0.0).all(axis=1)
             if closer.any():
                 excess, reach = self._margins(
                     function, coefficients[:, closer], h[closer], self.refined
                 )
-                cleared[closer] = (excess > reach).all(axis=1)
+                cleared[closer] = (excess > reach[:, None]).all(axis=1)
         return cleared
 
     def _clears_one(self, function, coefficients: np.ndarray, h: float, order: int) -> bool:
-        """:meth:`clears` of one step, in buffers kept between calls (the scalar environment's
-        every near-surface step: a third of the batch path's numpy calls)."""
+        """:meth:`clears` of one step (the scalar environment's every near-surface step), in
+        fewer numpy calls than the batch path."""
         buffers = self._buffers.get(order)
         if buffers is None:
             samples = self.intervals + 1
@@ -162,4 +167,4 @@ class SurfaceScreen:
         if not self.refined or not (excess > 0.0).all():
             return False
         excess, reach = self._margins(function, coefficients, np.array([h]), self.refined)
-        return bool((excess > reach).all())
+        return bool((excess > reach[:, None]).all())
