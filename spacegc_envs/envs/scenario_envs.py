@@ -89,7 +89,10 @@ Any field of :class:`spacegc_envs.scenarios.Scenario` is a keyword, for example
 ``action_interval_s`` (default {dt}), ``time_of_flight_limit_s``, ``thrust_newton``; an unknown
 or invalid one raises an error. ``render_mode="rgb_array"`` returns a trajectory plot.
 ``control_mode`` is ``"zoh"``, ``"integrated"`` (the G&CNET inside the equations of motion;
-``network``, ``network_parameters``; tolerance 1e-12 by default) or ``"impulsive"``.
+``network``, ``network_parameters``; tolerance 1e-12 by default) or ``"impulsive"``. The other
+integrator options (``integrator_compact_mode``, ``integrator_step_limit``, and for the landings
+``integrator_surface_screening``) are those of
+:class:`~spacegc_envs.envs.spacecraft_env.SpacecraftGuidanceEnv`.
 
 ``gymnasium.make_vec("{env_id}", num_envs=8, **kwargs)`` gives a batched vector env: all lanes
 integrated in one heyoka batch integrator (see :mod:`spacegc_envs.envs.batched_vector_env`).
