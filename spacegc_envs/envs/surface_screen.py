@@ -1,8 +1,9 @@
 """Screening of near-surface Taylor steps: proof that a step stays above the surface event.
 
 The landings' near-surface stage carries the surface network as a heyoka event, and heyoka
-computes the event's Taylor expansion through the whole network at every Taylor step: on Psyche
-in zero-order hold about 40 us of a 43 us step, on 67P (a network eight times larger) more. Most
+computes the event's Taylor expansion through the whole network at every Taylor step: in zero-
+order hold a step costs 43 us with it and 3 us without on Psyche, 3,220 us and 10 us on 67P
+(whose network is eight times larger). Most
 near-surface steps end far from the surface, so the environment takes each one first in a twin
 integrator without the surface event (the stage's other events, the same equations, tolerance
 and compact mode), and keeps it when :meth:`SurfaceScreen.clears` proves from the step's Taylor
@@ -15,7 +16,9 @@ Not bit for bit the unscreened episode: heyoka sizes a step on the Taylor coeffi
 event functions as well as of the state, so near the surface, where the network varies faster
 than the trajectory, the integrator with the event can take a shorter step than the twin. Both
 are heyoka's machine-epsilon steps; the episodes agree to rounding with the same outcomes
-(tests/test_surface_screen.py; docs/step_cost.md). Screened episodes are deterministic, and
+(tests/test_surface_screen.py; docs/step_cost.md: the protocol's 1,200 landing episodes in
+zero-order hold are the same bit for bit, the refused steps being the ones near the surface
+where the two would differ). Screened episodes are deterministic, and
 ``integrator_surface_screening=False`` gives the unscreened ones.
 
 The proof: the altitude is Lipschitz with the rigorous constant ``L`` of
