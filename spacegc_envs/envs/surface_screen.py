@@ -17,8 +17,8 @@ event functions as well as of the state, so near the surface, where the network 
 than the trajectory, the integrator with the event can take a shorter step than the twin. Both
 are heyoka's machine-epsilon steps; the episodes agree to rounding with the same outcomes
 (tests/test_surface_screen.py; docs/step_cost.md: the protocol's 1,200 landing episodes in
-zero-order hold are the same bit for bit, the refused steps being the ones near the surface
-where the two would differ). Screened episodes are deterministic, and
+zero-order hold are the same bit for bit; 2,000 random Psyche flights differ in 41, by at most
+4e-15). Screened episodes are deterministic, and
 ``integrator_surface_screening=False`` gives the unscreened ones.
 
 The proof: the altitude is Lipschitz with the rigorous constant ``L`` of
