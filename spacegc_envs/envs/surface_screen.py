@@ -1,12 +1,11 @@
 """Screening of near-surface Taylor steps: proof that a step stays above the surface event.
 
 The landings' near-surface stage carries the surface network as a heyoka event, and heyoka
-computes the event's Taylor expansion through the whole network at every Taylor step: in zero-
-order hold a step costs 43 us with it and 3 us without on Psyche, 3,220 us and 10 us on 67P
-(whose network is eight times larger). Most
-near-surface steps end far from the surface, so the environment takes each one first in a twin
-integrator without the surface event (the stage's other events, the same equations, tolerance
-and compact mode), and keeps it when :meth:`SurfaceScreen.clears` proves from the step's Taylor
+computes the event's Taylor expansion through the whole network at every Taylor step: in
+zero-order hold a step costs 43 us with it and 3 us without on Psyche, 3,220 us and 10 us on 67P
+(whose network is eight times larger). Most near-surface steps end far from the surface, so the
+environment takes each one first in a twin integrator without the surface event (the stage's
+other events, the same equations, tolerance and compact mode), and keeps it when :meth:`SurfaceScreen.clears` proves from the step's Taylor
 polynomial that the altitude stays above the event's level all along it. A step that is not
 cleared (the landing step, steps within a few step lengths of the surface, a step that ends on
 one of the twin's events) is taken again from its start by the stage's integrator with the
@@ -76,7 +75,7 @@ class SurfaceScreen:
         # Compiled at the first screening of a Taylor order (a fraction of a second), not when
         # an environment is made; not pickled.
         self._functions: dict[int, object] = {}
-        self._buffers: dict = {}
+        self._buffers: dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = {}
 
     def __getstate__(self) -> dict:
         return {**self.__dict__, "_functions": {}, "_buffers": {}}
@@ -109,18 +108,24 @@ class SurfaceScreen:
             self._functions[order] = function
         return function
 
+    def _buffers_for(self, rows: int, columns: int, intervals: int):
+        """The function's (inputs, pars) arrays for ``columns`` steps of ``intervals``, kept
+        between calls."""
+        key = (rows, columns, intervals)
+        buffers = self._buffers.get(key)
+        if buffers is None:
+            samples = columns * (intervals + 1)
+            buffers = (np.empty((rows, samples)), np.empty((2, samples)))
+            self._buffers[key] = buffers
+        return buffers
+
     def _margins(self, function, coefficients: np.ndarray, h: np.ndarray, intervals: int):
         """(excess (columns, K + 1), travel / 2K (columns,)) at the samples of ``intervals`` of
         each column, in buffers kept between calls (views: read before the next call).
         ``coefficients``: (3 (order + 1), columns)."""
         rows, columns = coefficients.shape
         samples = intervals + 1
-        key = (rows, columns, intervals)
-        buffers = self._buffers.get(key)
-        if buffers is None:
-            buffers = (np.empty((rows, columns * samples)), np.empty((2, columns * samples)))
-            self._buffers[key] = buffers
-        inputs, pars = buffers
+        inputs, pars = self._buffers_for(rows, columns, intervals)
         inputs.reshape(rows, columns, samples)[:] = coefficients[:, :, None]
         np.multiply.outer(h, self._fractions[intervals], out=pars[0].reshape(columns, samples))
         pars[1].reshape(columns, samples)[:] = h[:, None]
@@ -135,7 +140,7 @@ class SurfaceScreen:
         function = self._function(order)
         coefficients = tc[:3].reshape(3 * (order + 1), -1)
         if tc.ndim == 2:
-            return self._clears_one(function, coefficients, float(h), order)
+            return self._clears_one(function, coefficients, float(h))
         h = np.asarray(h, dtype=float)
         excess, reach = self._margins(function, coefficients, h, self.intervals)
         # NaN compares False: not cleared.
@@ -150,15 +155,10 @@ class SurfaceScreen:
                 cleared[closer] = (excess > reach[:, None]).all(axis=1)
         return cleared
 
-    def _clears_one(self, function, coefficients: np.ndarray, h: float, order: int) -> bool:
+    def _clears_one(self, function, coefficients: np.ndarray, h: float) -> bool:
         """:meth:`clears` of one step (the scalar environment's every near-surface step), in
         fewer numpy calls than the batch path."""
-        buffers = self._buffers.get(order)
-        if buffers is None:
-            samples = self.intervals + 1
-            buffers = (np.empty((len(coefficients), samples)), np.empty((2, samples)))
-            self._buffers[order] = buffers
-        inputs, pars = buffers
+        inputs, pars = self._buffers_for(len(coefficients), 1, self.intervals)
         inputs[:] = coefficients
         np.multiply(self._fractions[self.intervals], h, out=pars[0])
         pars[1] = h
