@@ -142,14 +142,30 @@ def network_of(recipe: dict) -> GCNet:
     scenario = get_scenario(recipe["scenario"])
     n_inputs, n_outputs = (7, 4) if scenario.objective == "mass" else (6, 3)
     spec = recipe["network"]
+    clock = spec.get("time_input", False)
+    if not isinstance(clock, bool):
+        raise ValueError(f"network.time_input must be true or false, got {clock!r}")
     return GCNet(
-        n_inputs,
+        n_inputs + int(clock),
         n_outputs,
         tuple(spec.get("hidden_sizes", (32, 32, 32))),
         spec.get("hidden_activation", "sine"),
         spec.get("output_activation", "tanh"),
         float(spec.get("sine_frequency", 30.0)),
+        clock,
     )
+
+
+def with_clock(dataset, scenario: str, time_unit_s: float):
+    """``dataset`` with the clock network's last input appended to its states: the time of flight
+    at which the environment's schedule has the sample's time to go, T_ref - t_go (non-dimensional;
+    T_ref is the scenario's reference time of flight, the fixed arrival time of Earth-Mars). A
+    trajectory of a bundle with tf_factor f < 1 that starts in the initial-condition box is then
+    a flight that starts (1 - f) T_ref late: the examples a clock network learns lateness from."""
+    reference = get_scenario(scenario).reference_time_of_flight_s / time_unit_s
+    clock = (reference - dataset.time_to_go.double()).float()[:, None]
+    dataset.states = torch.cat([dataset.states, clock], dim=1)
+    return dataset
 
 
 # ----------------------------------------------------------------------------- loss, training
@@ -643,6 +659,13 @@ def run_case(
     data_wall = time.perf_counter() - start
     dataset = torch_dataset(data, with_switching=uses_switching(recipe))
     log(f"{scenario}: {len(dataset)} state-control samples from {data} ({data_wall:.1f} s)")
+    network = network_of(recipe)
+    if network.time_input:
+        if relabelled is not None:
+            raise ValueError(
+                "relabelled examples carry no clock: a clock network trains on BGOE data"
+            )
+        dataset = with_clock(dataset, scenario, read_manifest(data)["units"]["time_s"])
     n_relabelled = 0
     if relabelled is not None:
         with np.load(relabelled) as extra:
@@ -654,7 +677,6 @@ def run_case(
         log(
             f"with {len(arrays['state'])} relabelled examples ({relabelled}): {len(dataset)} samples"
         )
-    network = network_of(recipe)
     trained = train(dataset, network, recipe, log=log)
     flat = trained.pop("parameters")
     out.mkdir(parents=True, exist_ok=True)

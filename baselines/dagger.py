@@ -344,6 +344,9 @@ def main(argv: list[str] | None = None) -> None:
         network, parameters, _ = load_gcnet(args.init)
         card_path = args.card or args.init.with_name("card.json")
         card = json.loads(card_path.read_text())
+    if network.time_input:
+        # The relabelled examples are states without a schedule's clock (left for later).
+        raise SystemExit(f"{name}: DAgger does not relabel clock networks (time_input) yet")
     statistics = (
         np.array(card["training"]["input_mean"]),
         np.array(card["training"]["input_std"]),

@@ -460,6 +460,9 @@ def load_actor(init: str | None, env_id: str, n_inputs: int, n_outputs: int):
         network, flat, _ = load_gcnet(init.removeprefix("gcnet:"))
     else:
         raise SystemExit(f"--init must be 'bc' or 'gcnet:PATH', got {init!r}")
+    if network.time_input:
+        # The SB3 policy evaluates the actor on observations, which carry no clock.
+        raise SystemExit(f"--init {init}: a clock network (time_input) cannot warm-start PPO yet")
     if (network.n_inputs, network.n_outputs) != (n_inputs, n_outputs):
         raise SystemExit(
             f"--init {init}: a network with {network.n_inputs} inputs and {network.n_outputs} "

@@ -2,7 +2,12 @@
 
 A :class:`GCNet` is a fully connected network from the observation (non-dimensional
 ``[r, v]`` or ``[r, v, m]``) to the action (in [-1, 1], with the environments' meaning: see
-:func:`action_to_control`). From the same definition and the same flat parameter vector you get
+:func:`action_to_control`). A network with ``time_input=True`` (a *clock network*) takes one more
+input, last: the time of flight, non-dimensional (the environment's integrator time, 0 at reset;
+``info["time_of_flight_s"] / scenario.units.time_s``): the optimal feedback of a fixed-time
+problem depends on the time to go, which the state alone does not tell once a flight falls
+behind or ahead of the schedule. :meth:`GCNet.inputs` assembles the inputs from an observation
+and the clock. From the same definition and the same flat parameter vector you get
 
 * :meth:`GCNet.torch_module`: a ``torch.nn.Sequential`` (for training, with gradients);
 * :meth:`GCNet.heyoka_outputs`: heyoka expressions with the parameters as runtime parameters
@@ -48,6 +53,8 @@ class GCNet:
     output_activation: str = "tanh"
     # SIREN's frequency factor: hidden units are sin(omega_0 z) (Sitzmann et al. 2020).
     sine_frequency: float = 30.0
+    # The last input is the non-dimensional time of flight (the module doc's clock network).
+    time_input: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.hidden_sizes, list):
@@ -57,6 +64,10 @@ class GCNet:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if not isinstance(self.time_input, bool):
+            raise ValueError(f"time_input must be a bool, got {self.time_input!r}")
+        if self.time_input and self.n_inputs < 2:
+            raise ValueError("a network with time_input needs a state input besides the clock")
         if not self.hidden_sizes or not all(
             isinstance(h, int) and h > 0 for h in self.hidden_sizes
         ):
@@ -80,6 +91,31 @@ class GCNet:
         return cls(n_inputs, n_outputs, (32, 32, 32), "sine", "tanh")
 
     # ---------------------------------------------------------------------------------------
+    @property
+    def n_state_inputs(self) -> int:
+        """The inputs taken from the observation (all of them, less the clock)."""
+        return self.n_inputs - int(self.time_input)
+
+    def inputs(self, observation, time: float | None = None) -> np.ndarray:
+        """The network's input vector (float64): the observation, and for a clock network the
+        non-dimensional time of flight ``time`` appended (required then, refused otherwise)."""
+        x = np.asarray(observation, dtype=np.float64)
+        if x.shape[-1:] != (self.n_state_inputs,):
+            raise ValueError(
+                f"the network takes observations of {self.n_state_inputs} components, got "
+                f"shape {x.shape}"
+            )
+        if not self.time_input:
+            if time is not None:
+                raise ValueError("this network has no clock input; pass no time")
+            return x
+        if time is None:
+            raise ValueError(
+                "a clock network (time_input=True) needs the time of flight (non-dimensional)"
+            )
+        clock = np.broadcast_to(np.asarray(time, dtype=np.float64), x.shape[:-1])
+        return np.concatenate([x, clock[..., None]], axis=-1)
+
     @property
     def layer_sizes(self) -> tuple[int, ...]:
         return (self.n_inputs, *self.hidden_sizes, self.n_outputs)
@@ -257,7 +293,8 @@ def _heyoka_hidden(net: GCNet, z):
 #   format            "spacegc-envs gcnet"
 #   format_version    1
 #   architecture_json {"n_inputs", "n_outputs", "hidden_sizes", "hidden_activation",
-#                      "output_activation", "sine_frequency"}
+#                      "output_activation", "sine_frequency"[, "time_input"]} (a file written
+#                      before the clock input has no "time_input": False)
 #   parameters        float64 (n_parameters,), the flat layout above
 #   metadata_json     free-form JSON (scenario, training run, ...)
 GCNET_FORMAT = "spacegc-envs gcnet"

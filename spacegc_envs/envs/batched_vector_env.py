@@ -199,9 +199,11 @@ class BatchedVectorEnv(VectorEnv):
         self._times = self._batch.time  # a live view
         policy = first._control
         self._pre_activation = None
+        self._clock_network = False
         if isinstance(policy, IntegratedPolicy):
             self._pre_activation = policy.pre_activation_function(num_envs)
             self._z = np.empty((policy.action_dim, num_envs))
+            self._clock_network = policy.network.time_input
         self._autoreset = np.zeros(num_envs, dtype=bool)
         # The array path serves zero-order hold and integrated mode without rendering; the
         # impulsive mode (an impulse on the state) and rendering (a path per lane) step lane by
@@ -323,8 +325,12 @@ class BatchedVectorEnv(VectorEnv):
             mass_before = self._lane_states(occupancy)[6].copy()
         z = None
         if self._pre_activation is not None:
+            clock = {"time": np.ascontiguousarray(t0)} if self._clock_network else {}
             self._pre_activation(
-                self._lane_states(occupancy), pars=self._lane_pars(occupancy), outputs=self._z
+                self._lane_states(occupancy),
+                pars=self._lane_pars(occupancy),
+                outputs=self._z,
+                **clock,
             )
             z = self._z
         starts: dict[int, tuple] = {}

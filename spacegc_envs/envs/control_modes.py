@@ -64,16 +64,18 @@ class ControlMode:
         """Point the parameter and state views at ``integrator``'s buffers, as they are."""
         self.pars = integrator.pars
         self.state = integrator.state
+        self.integrator = integrator
 
     def __getstate__(self) -> dict:
         # Views of an integrator's buffers: rebound by the environment that owns the copy.
-        return {k: v for k, v in self.__dict__.items() if k not in ("pars", "state")}
+        return {k: v for k, v in self.__dict__.items() if k not in ("pars", "state", "integrator")}
 
     def rebind(self, integrator) -> None:
         """Move to another integrator of the same system (an event stage), parameters included."""
         integrator.pars[:] = self.pars
         self.pars = integrator.pars
         self.state = integrator.state
+        self.integrator = integrator
 
     def apply(self, action: np.ndarray, step_duration: float, pre_activation=None) -> None:
         """Set the integrator up for one step of ``action`` taken at the current state
@@ -117,6 +119,10 @@ class IntegratedPolicy(ControlMode):
     equals a_i exactly; everywhere it stays inside the action box, so the throttle is in
     (0, 1) and the direction a unit vector at every instant, and the right-hand side stays smooth
     (no clipping). Actions are first pulled inside [-1 + 1e-9, 1 - 1e-9] so atanh is finite.
+
+    A clock network (``network.time_input``, see :mod:`spacegc_envs.gcnet`) takes heyoka's
+    ``hy.time`` as its last input: the integrator's time is the episode's non-dimensional time of
+    flight, so the network sees the same clock inside the dynamics as in zero-order hold.
     """
 
     name = "integrated"
@@ -134,10 +140,12 @@ class IntegratedPolicy(ControlMode):
         n_inputs = constants.dimension
         if network is None:
             network = GCNet.for_rl(n_inputs, self.action_dim)
-        if (network.n_inputs, network.n_outputs) != (n_inputs, self.action_dim):
+        if (network.n_state_inputs, network.n_outputs) != (n_inputs, self.action_dim):
+            clock = " and the clock" if network.time_input else ""
             raise ValueError(
-                f"the network maps {network.n_inputs} inputs to {network.n_outputs} outputs; this "
-                f"environment needs {n_inputs} -> {self.action_dim}"
+                f"the network maps {network.n_state_inputs} state inputs{clock} to "
+                f"{network.n_outputs} outputs; this environment needs {n_inputs} -> "
+                f"{self.action_dim}"
             )
         if network.output_activation != "tanh":
             raise ValueError("integrated mode needs a network with a tanh output (the action box)")
@@ -152,7 +160,9 @@ class IntegratedPolicy(ControlMode):
     def expressions(self):
         net, n_a = self.network, self.action_dim
         z = net.heyoka_outputs(
-            state_variables(self.constants.dimension), self._weights_offset, pre_activation=True
+            _network_inputs(net, self.constants.dimension),
+            self._weights_offset,
+            pre_activation=True,
         )
         outputs = [hy.tanh(z[k] + hy.par[k]) for k in range(n_a)]
         throttle, direction = control.control_expressions(outputs, self.fuel_optimal)
@@ -178,14 +188,17 @@ class IntegratedPolicy(ControlMode):
     def network_parameters(self) -> np.ndarray:
         return np.array(self.pars[self._weights_offset :])
 
-    def mean_action(self, observation_state: np.ndarray) -> np.ndarray:
-        """The network's action (mean) at a non-dimensional state."""
-        return self.network.numpy_forward_layers(observation_state, self._layers)
+    def mean_action(self, observation_state: np.ndarray, time: float | None = None) -> np.ndarray:
+        """The network's action (mean) at a non-dimensional state (and, for a clock network,
+        non-dimensional time of flight)."""
+        inputs = self.network.inputs(observation_state, time)
+        return self.network.numpy_forward_layers(inputs, self._layers)
 
     def pre_activation_function(self, batch_size: int):
         """A compiled heyoka function of the network's pre-activations z(x) for ``batch_size``
         states at once, with this mode's parameter layout: call it as
-        ``f(states (dimension, batch_size), pars=pars, outputs=z)`` with an integrator's ``pars``."""
+        ``f(states (dimension, batch_size), pars=pars, outputs=z)`` with an integrator's ``pars``
+        (and ``time=t``, the states' times, for a clock network)."""
         return _pre_activation_cfunc(
             self.network, self.constants.dimension, self._weights_offset, batch_size
         )
@@ -196,10 +209,12 @@ class IntegratedPolicy(ControlMode):
         n_a = self.action_dim
         if pre_activation is None:
             # The compiled function (5 us) rather than numpy (8 us): the step's fixed cost.
+            clock = {"time": self.integrator.time} if self.network.time_input else {}
             self._z_function(
                 np.ascontiguousarray(self.state),
                 pars=np.ascontiguousarray(self.pars),
                 outputs=self._z_buffer,
+                **clock,
             )
             z = self._z_buffer.tolist()
         else:
@@ -218,9 +233,14 @@ class IntegratedPolicy(ControlMode):
 @functools.lru_cache(maxsize=32)
 def _pre_activation_cfunc(network: GCNet, dimension: int, offset: int, batch_size: int):
     # Stateless once compiled, so one per architecture and size serves every environment.
-    inputs = state_variables(dimension)
-    z = network.heyoka_outputs(inputs, offset, pre_activation=True)
-    return hy.cfunc(z, inputs, compact_mode=True, batch_size=batch_size)
+    z = network.heyoka_outputs(_network_inputs(network, dimension), offset, pre_activation=True)
+    return hy.cfunc(z, state_variables(dimension), compact_mode=True, batch_size=batch_size)
+
+
+def _network_inputs(network: GCNet, dimension: int) -> list:
+    """The network's input expressions: the state variables, and ``hy.time`` for a clock net."""
+    inputs = list(state_variables(dimension))
+    return [*inputs, hy.time] if network.time_input else inputs
 
 
 class Impulsive(ControlMode):

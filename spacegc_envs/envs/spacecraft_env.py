@@ -421,11 +421,24 @@ class SpacecraftGuidanceEnv(gym.Env):
         """A copy of the integrated-mode network's flat parameters."""
         return self._integrated_policy("network_parameters").network_parameters()
 
-    def network_action(self, observation=None) -> np.ndarray:
-        """The integrated-mode network's action (its mean) at ``observation`` (default: now)."""
+    def network_action(self, observation=None, time_of_flight_s: float | None = None) -> np.ndarray:
+        """The integrated-mode network's action (its mean) at ``observation`` (default: now).
+
+        A clock network (``time_input``) also needs the time of flight: now's by default; with
+        an ``observation`` give ``time_of_flight_s`` too."""
         policy = self._integrated_policy("network_action")
-        state = self._state[: self._dimension] if observation is None else observation
-        return policy.mean_action(np.asarray(state, dtype=np.float64))
+        clock = policy.network.time_input
+        if observation is None:
+            state = self._state[: self._dimension]
+            time = self._integrator.time if clock and time_of_flight_s is None else None
+        else:
+            state = observation
+            time = None
+        if time_of_flight_s is not None:
+            if not clock:
+                raise ValueError("time_of_flight_s is for a clock network; this one has no clock")
+            time = float(time_of_flight_s) / self.units.time_s
+        return policy.mean_action(np.asarray(state, dtype=np.float64), time)
 
     def _make_stage_integrator(
         self, stage: int, batch_size: int | None = None, screened: bool = False

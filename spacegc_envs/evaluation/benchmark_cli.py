@@ -118,10 +118,12 @@ def _check_network_fits(spec, env_id: str) -> None:
 
     env = gym.make(env_id).unwrapped
     expected = (env.observation_space.shape[0], env.action_space.shape[0])
-    if (network[0].n_inputs, network[0].n_outputs) != expected:
+    net = network[0]
+    if (net.n_state_inputs, net.n_outputs) != expected:
+        clock = " (and the clock)" if net.time_input else ""
         raise ValueError(
-            f"the policy's network maps {network[0].n_inputs} inputs to {network[0].n_outputs} "
-            f"outputs; {env_id} needs {expected[0]} -> {expected[1]}"
+            f"the policy's network maps {net.n_state_inputs} observation inputs{clock} to "
+            f"{net.n_outputs} outputs; {env_id} needs {expected[0]} -> {expected[1]}"
         )
 
 

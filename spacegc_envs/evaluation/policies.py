@@ -202,16 +202,28 @@ class GCNetPolicy(PolicySpec):
         from spacegc_envs.gcnet import load_gcnet
 
         network, flat, _ = load_gcnet(self.path)
-        layers = network.unflatten(flat)
-        return lambda observation, info: network.numpy_forward_layers(observation, layers).astype(
-            np.float32
-        )
+        return network_policy(network, flat, scenario)
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "file": os.path.abspath(self.path), "sha256": self.sha256}
 
 
 POLICY_LOADERS["gcnet"] = GCNetPolicy
+
+
+def network_policy(network, flat, scenario) -> Callable[[np.ndarray, dict[str, Any]], np.ndarray]:
+    """``(observation, info) -> action`` of a G&CNET in zero-order hold; a clock network
+    (``time_input``) reads the clock from ``info["time_of_flight_s"]``."""
+    layers = network.unflatten(flat)
+    time_s = scenario.units.time_s
+
+    def act(observation, info):
+        time = info["time_of_flight_s"] / time_s if network.time_input else None
+        inputs = network.inputs(observation, time)
+        return network.numpy_forward_layers(inputs, layers).astype(np.float32)
+
+    return act
+
 
 # The trained networks shipped in the package (spacegc_envs.policies), by method name.
 SHIPPED_METHODS = ("bc", "ppo")
@@ -239,10 +251,7 @@ class ShippedPolicy(PolicySpec):
 
     def build(self, scenario):
         shipped = self._shipped(scenario.name)
-        layers = shipped.network.unflatten(shipped.parameters)
-        return lambda observation, info: shipped.network.numpy_forward_layers(
-            observation, layers
-        ).astype(np.float32)
+        return network_policy(shipped.network, shipped.parameters, scenario)
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "method": self.method}
