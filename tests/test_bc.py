@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from spacegc_envs.gcnet import GCNet, load_gcnet
-from spacegc_envs.scenarios import ENV_IDS
+from spacegc_envs.scenarios import ENV_IDS, get_scenario
 
 torch = pytest.importorskip("torch")
 
@@ -243,3 +243,25 @@ def test_smoothed_target_is_the_bang_bang_law_smoothed_about_the_switching_zero(
     recipe["loss"]["throttle_target"] = "sigmoid"
     with pytest.raises(ValueError, match="throttle_target"):
         bc.loss_weights(recipe)
+
+
+def test_clock_input_is_the_schedules_time_of_flight(bc):
+    recipe = bc.load_recipe("earth_mars")
+    recipe["network"]["time_input"] = True
+    net = bc.network_of(recipe)
+    assert (net.n_inputs, net.time_input) == (8, True)
+    recipe["network"]["time_input"] = "yes"
+    with pytest.raises(ValueError, match="time_input must be true or false"):
+        bc.network_of(recipe)
+
+    class Samples:
+        states = torch.zeros((3, 7))
+        time_to_go = torch.tensor([6.0, 1.0, 0.0])
+
+    scenario = get_scenario("earth_mars")
+    unit = scenario.units.time_s
+    clocked = bc.with_clock(Samples(), "earth_mars", unit)
+    reference = scenario.reference_time_of_flight_s / unit
+    np.testing.assert_allclose(
+        clocked.states[:, 7].numpy(), [reference - 6.0, reference - 1.0, reference], rtol=1e-6
+    )

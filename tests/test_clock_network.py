@@ -1,12 +1,10 @@
 """Clock networks (``GCNet(time_input=True)``): the time of flight as the network's last input, the
 same function in heyoka (integrated mode, scalar and vector env), numpy (zero-order hold, the
-evaluation runner) and torch (behavioural cloning)."""
+evaluation runner) and torch (behavioural cloning: tests/test_bc.py)."""
 
 from __future__ import annotations
 
 import json
-import sys
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -18,9 +16,6 @@ from spacegc_envs.evaluation.policies import GCNetPolicy, network_policy
 from spacegc_envs.evaluation.runner import evaluate
 from spacegc_envs.gcnet import GCNet, load_gcnet, save_gcnet
 from spacegc_envs.scenarios import get_scenario
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "baselines"))
-import bc  # noqa: E402
 
 EM = "SpaceGC/EarthMars-v0"
 COAST_EPS = 0.05  # spacegc_envs.control's documented coast rule
@@ -194,25 +189,3 @@ def test_zero_order_hold_policy_reads_the_clock_from_info(tmp_path):
         if terminated or truncated:
             break
     assert result.results[0].position_error_m == info["position_error_m"]
-
-
-def test_bc_clock_input_is_the_schedules_time_of_flight():
-    recipe = bc.load_recipe("earth_mars")
-    recipe["network"]["time_input"] = True
-    net = bc.network_of(recipe)
-    assert (net.n_inputs, net.time_input) == (8, True)
-    recipe["network"]["time_input"] = "yes"
-    with pytest.raises(ValueError, match="time_input must be true or false"):
-        bc.network_of(recipe)
-
-    class Samples:
-        states = __import__("torch").zeros((3, 7))
-        time_to_go = __import__("torch").tensor([6.0, 1.0, 0.0])
-
-    scenario = get_scenario("earth_mars")
-    unit = scenario.units.time_s
-    clocked = bc.with_clock(Samples(), "earth_mars", unit)
-    reference = scenario.reference_time_of_flight_s / unit
-    np.testing.assert_allclose(
-        clocked.states[:, 7].numpy(), [reference - 6.0, reference - 1.0, reference], rtol=1e-6
-    )
