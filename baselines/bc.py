@@ -480,6 +480,13 @@ def combined_dataset(original, arrays: dict, share: float):
     if not len(arrays["state"]):
         return original
     n = original.states.shape[1]
+    if n == arrays["state"].shape[-1] + 1:  # a clock network's inputs: the time flown appended
+        if "clock" not in arrays or len(arrays["clock"]) != len(arrays["state"]):
+            raise ValueError("the relabelled examples have no clock for a clock network")
+        arrays = {
+            **arrays,
+            "state": np.concatenate([arrays["state"], arrays["clock"][..., None]], axis=-1),
+        }
     states = torch.from_numpy(arrays["state"].reshape(-1, n).astype(np.float32))
     direction = torch.from_numpy(arrays["direction"].reshape(-1, 3).astype(np.float32))
     if original.targets.shape[1] == 3:  # time-optimal: the direction only
@@ -663,7 +670,8 @@ def run_case(
     if network.time_input:
         if relabelled is not None:
             raise ValueError(
-                "relabelled examples carry no clock: a clock network trains on BGOE data"
+                "--relabelled with a clock network: fine-tune it with baselines/dagger.py, whose "
+                "relabelled examples keep their clock"
             )
         dataset = with_clock(dataset, scenario, read_manifest(data)["units"]["time_s"])
     n_relabelled = 0

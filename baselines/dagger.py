@@ -44,6 +44,9 @@ the paper names as BC's weakness and leaves to future work). DAgger (Ross, Gordo
 Scenarios whose target is fixed in their frame (GTOC11 in its rotating frame, Psyche, 67P) are
 re-solved with a free final time from each state; Earth-Mars (Mars moves, the time of flight T is
 fixed) with the fixed time T - t from a state at elapsed time t, to Mars' state at T.
+A clock network (``time_input``, fixed-time cases only) is relabelled with its clock: each label
+carries the time flown at it (t plus its time along the arc), and the BGOE examples theirs
+(``bc.with_clock``).
 Writes under ``--out``: ``round_K/gcnet.npz``
 and ``round_K/card.json`` per round, ``history.json`` (every round's counts, wall times and dev
 results) and the relabelled examples (``relabelled.npz``).
@@ -344,9 +347,10 @@ def main(argv: list[str] | None = None) -> None:
         network, parameters, _ = load_gcnet(args.init)
         card_path = args.card or args.init.with_name("card.json")
         card = json.loads(card_path.read_text())
-    if network.time_input:
-        # The relabelled examples are states without a schedule's clock (left for later).
-        raise SystemExit(f"{name}: DAgger does not relabel clock networks (time_input) yet")
+    if network.time_input and not fixed_time:
+        # A relabelled arc's clock is the time flown; the BGOE examples' is T_ref - t_go, the
+        # same clock only where the time of flight is fixed.
+        raise SystemExit(f"{name}: DAgger relabels clock networks of fixed-time cases only")
     statistics = (
         np.array(card["training"]["input_mean"]),
         np.array(card["training"]["input_std"]),
@@ -363,6 +367,8 @@ def main(argv: list[str] | None = None) -> None:
                 bundle["count"] = args.count
         data = bc.generate_recipe_data(recipe, Path(args.out) / "bgoe_data")
     original = torch_dataset(data, with_switching=bc.uses_switching(recipe))
+    if network.time_input:
+        original = bc.with_clock(original, name, bc.read_manifest(data)["units"]["time_s"])
     data_summary = bc.data_summary(data)
     start_samples = int(card.get("training", {}).get("samples_seen", 0))
     samples_seen = start_samples
@@ -383,12 +389,13 @@ def main(argv: list[str] | None = None) -> None:
         from spacegc_envs.expert.surface import altitude_function
 
         altitude = altitude_function(name)[0]
-    library = ExtremalLibrary(n, statistics[1])
+    library = ExtremalLibrary(n, statistics[1][:n])
     t, z = propagate_solution(solution, 1001)
     library.add_arc(t, z, solution.time_of_flight)
     box = np.concatenate([np.full(3, ic_box(problem)[0]), np.full(3, ic_box(problem)[1])])
     rng = np.random.default_rng(args.seed)
-    relabelled = {"state": [], "throttle": [], "direction": [], "switching": []}
+    # "clock": the time flown at each label (non-dimensional), the clock network's last input.
+    relabelled = {"state": [], "throttle": [], "direction": [], "switching": [], "clock": []}
     if args.relabelled is not None:
         with np.load(args.relabelled) as earlier:
             for key in relabelled:
@@ -440,6 +447,7 @@ def main(argv: list[str] | None = None) -> None:
             relabelled["throttle"].append(throttle)
             relabelled["direction"].append(direction)
             relabelled["switching"].append(switching)
+            relabelled["clock"].append(elapsed + times)
             keep = np.linspace(0, len(times) - 1, min(len(times), LIBRARY_POINTS_PER_ARC))
             keep = keep.astype(int)
             library.add_arc(times[keep], arc_z[keep], result.tf)

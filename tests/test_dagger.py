@@ -237,3 +237,56 @@ def test_preset_starts_fill_the_initial_condition_box(dagger, scenario):
         scale.append(1.0)
     reach = np.abs(offsets).max(axis=0) * np.array(scale) / np.array(half)
     assert np.all(reach <= 1.0) and np.all(reach > 0.98)
+
+
+def test_relabelled_examples_of_a_clock_network_keep_their_clock(dagger):
+    bc = dagger.bc
+
+    class Original:
+        states, targets = torch.zeros(90, 8), torch.zeros(90, 4)
+
+        def __len__(self):
+            return 90
+
+    arrays = {
+        "state": np.ones((2, 5, 7)),
+        "throttle": np.full((2, 5), 0.5),
+        "direction": np.tile([0.0, 0.0, 1.0], (2, 5, 1)),
+        "clock": np.tile(np.arange(5.0), (2, 1)),
+    }
+    added = bc.combined_dataset(Original(), arrays, 0.1).states[90:]
+    assert added.shape == (10, 8) and torch.all(added[:, :7] == 1.0)
+    np.testing.assert_array_equal(added[:, 7].numpy(), np.tile(np.arange(5.0), 2))
+    with pytest.raises(ValueError, match="no clock"):
+        bc.combined_dataset(Original(), {k: arrays[k] for k in arrays if k != "clock"}, 0.1)
+
+
+def test_dagger_smallest_run_of_an_earth_mars_clock_network(dagger, tmp_path):
+    bc = dagger.bc
+    recipe = json.loads((ROOT / "baselines" / "bc_recipes" / "earth_mars.json").read_text())
+    recipe["network"]["time_input"] = True
+    (tmp_path / "recipe.json").write_text(json.dumps(recipe))
+    start = tmp_path / "bc"
+    bc.main(["--recipe", str(tmp_path / "recipe.json"), "--quick", "--out", str(start)])
+    options = ["--episodes", "1", "--states", "2", "--dev-samples", "1", "--epochs", "1"]
+    options += ["--count", "20", "--rounds", "1", "--kinds", "ZOH"]
+    run = tmp_path / "dagger"
+    dagger.main(
+        [
+            "--scenario",
+            "earth_mars",
+            "--init",
+            str(start / "gcnet.npz"),
+            *options,
+            "--out",
+            str(run),
+        ]
+    )
+    history = json.loads((run / "history.json").read_text())
+    assert history[1]["states"]["solved"] >= 1
+    with np.load(run / "relabelled.npz") as relabelled:
+        clock, states = relabelled["clock"], relabelled["state"]
+    # The ZOH episode's first picked state is its start: its arc's clock runs from 0.
+    assert clock.shape == states.shape[:-1] and clock[0] == 0.0 and np.all(np.diff(clock[:100]) > 0)
+    network, _, _ = load_gcnet(run / "round_1" / "gcnet.npz")
+    assert network.time_input and network.n_inputs == 8
