@@ -682,12 +682,18 @@ def test_integrated_policy_default_network_and_refusals():
     with pytest.raises(ValueError) as excinfo:
         IntegratedPolicy(WITH_MASS, True, small_network(6, 4), None)
     assert str(excinfo.value) == (
-        "the network maps 6 inputs to 4 outputs; this environment needs 7 -> 4"
+        "the network maps 6 state inputs to 4 outputs; this environment needs 7 -> 4"
     )
     with pytest.raises(ValueError) as excinfo:
         IntegratedPolicy(WITH_MASS, True, small_network(7, 3), None)
     assert str(excinfo.value) == (
-        "the network maps 7 inputs to 3 outputs; this environment needs 7 -> 4"
+        "the network maps 7 state inputs to 3 outputs; this environment needs 7 -> 4"
+    )
+    with pytest.raises(ValueError) as excinfo:
+        IntegratedPolicy(WITH_MASS, True, GCNet(9, 4, (5,), time_input=True), None)
+    assert str(excinfo.value) == (
+        "the network maps 8 state inputs and the clock to 4 outputs; this environment needs "
+        "7 -> 4"
     )
     linear = GCNet(7, 4, (5,), "tanh", "linear")
     with pytest.raises(ValueError) as excinfo:
