@@ -156,14 +156,15 @@ def network_of(recipe: dict) -> GCNet:
     )
 
 
-def with_clock(dataset, scenario: str, time_unit_s: float):
-    """``dataset`` with the clock network's last input appended to its states: the time of flight
-    at which the environment's schedule has the sample's time to go, T_ref - t_go (non-dimensional;
-    T_ref is the scenario's reference time of flight, the fixed arrival time of Earth-Mars). A
-    trajectory of a bundle with tf_factor f < 1 that starts in the initial-condition box is then
-    a flight that starts (1 - f) T_ref late: the examples a clock network learns lateness from."""
-    reference = get_scenario(scenario).reference_time_of_flight_s / time_unit_s
-    clock = (reference - dataset.time_to_go.double()).float()[:, None]
+def with_clock(dataset, scenario: str):
+    """``dataset`` with the clock network's last input appended to its states: the time flown on
+    the nominal extremal's schedule when the sample's time to go is left, tf - t_go
+    (non-dimensional; tf is the time of flight of the extremal the BGOE bundles are made about,
+    ``load_solution(scenario)``, so the nominal start has the clock 0 as in the environment). A
+    bundle's trajectory with tf_factor f < 1 that starts in the initial-condition box is then a
+    flight that starts (1 - f) tf late: examples a clock network learns lateness from."""
+    tf = load_solution(scenario).time_of_flight
+    clock = (tf - dataset.time_to_go.double()).float()[:, None]
     dataset.states = torch.cat([dataset.states, clock], dim=1)
     return dataset
 
@@ -673,7 +674,7 @@ def run_case(
                 "--relabelled with a clock network: fine-tune it with baselines/dagger.py, whose "
                 "relabelled examples keep their clock"
             )
-        dataset = with_clock(dataset, scenario, read_manifest(data)["units"]["time_s"])
+        dataset = with_clock(dataset, scenario)
     n_relabelled = 0
     if relabelled is not None:
         with np.load(relabelled) as extra:

@@ -368,7 +368,7 @@ def main(argv: list[str] | None = None) -> None:
         data = bc.generate_recipe_data(recipe, Path(args.out) / "bgoe_data")
     original = torch_dataset(data, with_switching=bc.uses_switching(recipe))
     if network.time_input:
-        original = bc.with_clock(original, name, bc.read_manifest(data)["units"]["time_s"])
+        original = bc.with_clock(original, name)
     data_summary = bc.data_summary(data)
     start_samples = int(card.get("training", {}).get("samples_seen", 0))
     samples_seen = start_samples

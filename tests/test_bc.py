@@ -254,14 +254,18 @@ def test_clock_input_is_the_schedules_time_of_flight(bc):
     with pytest.raises(ValueError, match="time_input must be true or false"):
         bc.network_of(recipe)
 
+    # 67P: its BGOE bundles are made about an 11.4 h extremal, its scenario's reference is 13 h.
+    from spacegc_envs.expert.solutions import load_solution
+
+    tf = load_solution("67p").time_of_flight
+    scenario = get_scenario("67p")
+    assert abs(tf * scenario.units.time_s - scenario.reference_time_of_flight_s) > 3600
+
     class Samples:
         states = torch.zeros((3, 7))
-        time_to_go = torch.tensor([6.0, 1.0, 0.0])
+        time_to_go = torch.tensor([tf, tf / 2, 0.0])
 
-    scenario = get_scenario("earth_mars")
-    unit = scenario.units.time_s
-    clocked = bc.with_clock(Samples(), "earth_mars", unit)
-    reference = scenario.reference_time_of_flight_s / unit
-    np.testing.assert_allclose(
-        clocked.states[:, 7].numpy(), [reference - 6.0, reference - 1.0, reference], rtol=1e-6
-    )
+    clocked = bc.with_clock(Samples(), "67p")
+    # The nominal start has the clock 0, as an episode's start has.
+    np.testing.assert_allclose(clocked.states[:, 7].numpy(), [0.0, tf / 2, tf], atol=1e-5)
+    assert torch.all(clocked.states[:, :7] == 0.0)

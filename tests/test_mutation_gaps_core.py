@@ -692,8 +692,7 @@ def test_integrated_policy_default_network_and_refusals():
     with pytest.raises(ValueError) as excinfo:
         IntegratedPolicy(WITH_MASS, True, GCNet(9, 4, (5,), time_input=True), None)
     assert str(excinfo.value) == (
-        "the network maps 8 state inputs and the clock to 4 outputs; this environment needs "
-        "7 -> 4"
+        "the network maps 8 state inputs and the clock to 4 outputs; this environment needs 7 -> 4"
     )
     linear = GCNet(7, 4, (5,), "tanh", "linear")
     with pytest.raises(ValueError) as excinfo:
