@@ -348,7 +348,7 @@ def main(argv: list[str] | None = None) -> None:
         card_path = args.card or args.init.with_name("card.json")
         card = json.loads(card_path.read_text())
     if network.time_input and not fixed_time:
-        # A relabelled arc's clock is the time flown; the BGOE examples' is T_ref - t_go, the
+        # A relabelled arc's clock is the time flown; the BGOE examples' is tf - t_go, the
         # same clock only where the time of flight is fixed.
         raise SystemExit(f"{name}: DAgger relabels clock networks of fixed-time cases only")
     statistics = (
