@@ -189,3 +189,42 @@ def test_zero_order_hold_policy_reads_the_clock_from_info(tmp_path):
         if terminated or truncated:
             break
     assert result.results[0].position_error_m == info["position_error_m"]
+
+
+def test_time_of_flight_observation_is_the_clock_networks_input():
+    from spacegc_envs.wrappers import OrbitDeterminationError, TimeOfFlightObservation
+
+    net, flat = clock_net()
+    scenario = get_scenario("earth_mars")
+    act = network_policy(net, flat, scenario)
+    clocked = TimeOfFlightObservation(gym.make(EM))
+    plain = gym.make(EM)
+    assert clocked.observation_space.shape == (8,)
+    observation, info = clocked.reset(seed=3)
+    plain_observation, plain_info = plain.reset(seed=3)
+    for _ in range(4):
+        assert clocked.observation_space.contains(observation)
+        np.testing.assert_array_equal(observation[:7], plain_observation)
+        assert observation[7] == np.float32(info["time_of_flight_s"] / scenario.units.time_s)
+        action = act(plain_observation, plain_info)
+        np.testing.assert_allclose(net.numpy_forward(observation, flat), action, rtol=0, atol=1e-6)
+        observation, *_, info = clocked.step(action)
+        plain_observation, *_, plain_info = plain.step(action)
+    assert observation[7] > 0
+    # With orbit-determination errors, in either order: the same perturbed state, the exact clock.
+    outer = TimeOfFlightObservation(OrbitDeterminationError(gym.make(EM), 1e7, 5.0, None))
+    inner = OrbitDeterminationError(TimeOfFlightObservation(gym.make(EM)), 1e7, 5.0, None)
+    first, second = outer.reset(seed=5)[0], inner.reset(seed=5)[0]
+    np.testing.assert_array_equal(first, second)
+    assert np.abs(first[:6] - plain.reset(seed=5)[0][:6]).max() > 0 and first[7] == 0.0
+    with pytest.raises(ValueError, match="flat Box"):
+        TimeOfFlightObservation(_DictObservation(gym.make(EM)))
+
+
+class _DictObservation(gym.ObservationWrapper):
+    def __init__(self, env):
+        super().__init__(env)
+        self.observation_space = gym.spaces.Dict({"state": env.observation_space})
+
+    def observation(self, observation):
+        return {"state": observation}
