@@ -190,26 +190,34 @@ def test_dagger_smallest_run(dagger, tmp_path, capsys):
     assert "round 1:" in capsys.readouterr().out
 
 
-def test_relabelled_examples_make_up_their_share_of_the_epoch(dagger):
-    bc = dagger.bc
+class ZeroExamples:
+    """An original dataset of ``rows`` zero examples with ``inputs`` inputs (4 targets)."""
 
-    class Original:
-        states, targets = torch.zeros(1000, 7), torch.zeros(1000, 4)
+    def __init__(self, rows: int, inputs: int) -> None:
+        self.states, self.targets = torch.zeros(rows, inputs), torch.zeros(rows, 4)
 
-        def __len__(self):
-            return 1000
+    def __len__(self):
+        return len(self.states)
 
-    arrays = {
+
+def relabelled_arrays() -> dict:
+    """Two relabelled arcs of five examples each: states of ones, half throttle along +z."""
+    return {
         "state": np.ones((2, 5, 7)),
         "throttle": np.full((2, 5), 0.5),
         "direction": np.tile([0.0, 0.0, 1.0], (2, 5, 1)),
     }
-    combined = bc.combined_dataset(Original(), arrays, 0.1)
+
+
+def test_relabelled_examples_make_up_their_share_of_the_epoch(dagger):
+    bc = dagger.bc
+    combined = bc.combined_dataset(ZeroExamples(1000, 7), relabelled_arrays(), 0.1)
     added = combined.states[1000:]
     # 10 relabelled rows repeated round(0.1 / 0.9 * 1000 / 10) = 11 times: 110 of 1110.
     assert len(combined) == 1110 and torch.all(added == 1.0)
     assert torch.all(combined.targets[1000:] == torch.tensor([0.5, 0.0, 0.0, 1.0]))
-    assert bc.combined_dataset(Original(), {"state": np.empty(0)}, 0.1).states.shape[0] == 1000
+    empty = bc.combined_dataset(ZeroExamples(1000, 7), {"state": np.empty(0)}, 0.1)
+    assert empty.states.shape[0] == 1000
 
 
 @pytest.mark.parametrize("scenario", ["gtoc11", "psyche"])
@@ -241,24 +249,12 @@ def test_preset_starts_fill_the_initial_condition_box(dagger, scenario):
 
 def test_relabelled_examples_of_a_clock_network_keep_their_clock(dagger):
     bc = dagger.bc
-
-    class Original:
-        states, targets = torch.zeros(90, 8), torch.zeros(90, 4)
-
-        def __len__(self):
-            return 90
-
-    arrays = {
-        "state": np.ones((2, 5, 7)),
-        "throttle": np.full((2, 5), 0.5),
-        "direction": np.tile([0.0, 0.0, 1.0], (2, 5, 1)),
-        "clock": np.tile(np.arange(5.0), (2, 1)),
-    }
-    added = bc.combined_dataset(Original(), arrays, 0.1).states[90:]
+    arrays = {**relabelled_arrays(), "clock": np.tile(np.arange(5.0), (2, 1))}
+    added = bc.combined_dataset(ZeroExamples(90, 8), arrays, 0.1).states[90:]
     assert added.shape == (10, 8) and torch.all(added[:, :7] == 1.0)
     np.testing.assert_array_equal(added[:, 7].numpy(), np.tile(np.arange(5.0), 2))
     with pytest.raises(ValueError, match="no clock"):
-        bc.combined_dataset(Original(), {k: arrays[k] for k in arrays if k != "clock"}, 0.1)
+        bc.combined_dataset(ZeroExamples(90, 8), relabelled_arrays(), 0.1)
 
 
 def test_dagger_smallest_run_of_an_earth_mars_clock_network(dagger, tmp_path):
