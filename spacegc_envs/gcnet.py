@@ -114,6 +114,8 @@ class GCNet:
                 "a clock network (time_input=True) needs the time of flight (non-dimensional)"
             )
         clock = np.broadcast_to(np.asarray(time, dtype=np.float64), x.shape[:-1])
+        if not np.all(np.isfinite(clock)):
+            raise ValueError(f"the time of flight must be finite, got {time!r}")
         return np.concatenate([x, clock[..., None]], axis=-1)
 
     @property

@@ -57,6 +57,8 @@ def test_inputs_append_the_clock_and_refuse_a_missing_or_stray_one():
     np.testing.assert_array_equal(batch[:, -1], [0.0, 1.0, 2.0])
     with pytest.raises(ValueError, match="needs the time of flight"):
         net.inputs(state)
+    with pytest.raises(ValueError, match="must be finite, got nan"):
+        net.inputs(state, float("nan"))
     with pytest.raises(ValueError, match="7 components"):
         net.inputs(np.ones(8), 1.0)
     plain = GCNet(7, 4)
