@@ -21,7 +21,10 @@ weights (the paper's future-work suggestion: fine-tune BC with RL); ``--critic-w
 trains the critic alone for N updates, so that the first advantages, from an untrained critic, do
 not pull the actor off (measured on Psyche: 3 such updates moved the BC network's nominal landing
 from 1471 m / 20.4 m/s to 3564 m / 34.2 m/s). ``--initial-conditions IC`` trains under the case's
-IC preset, as the paper's RL does.
+IC preset, as the paper's RL does. ``--clock`` appends the time of flight to the observation
+(``observation_clock=True``) and makes the actor a clock network (``GCNet(time_input=True)``, which
+reads ``hy.time`` inside the dynamics): for the fixed-time case (Earth-Mars), and to fine-tune a
+clock BC network.
 
 ``--control-mode zoh`` trains with the actor's actions held over each step instead (the same
 action meaning: in integrated mode the action is the network's output plus the held
@@ -447,8 +450,9 @@ class PolicyCard:
         (out / "card.json").write_text(json.dumps(card, indent=1) + "\n")
 
 
-def load_actor(init: str | None, env_id: str, n_inputs: int, n_outputs: int):
-    """``(GCNet, flat parameters)`` of ``--init``, or None (train from scratch)."""
+def load_actor(init: str | None, env_id: str, n_inputs: int, n_outputs: int, clock: bool = False):
+    """``(GCNet, flat parameters)`` of ``--init``, or None (train from scratch). ``n_inputs``:
+    the observation's size (with ``clock``, the time of flight included: a clock network's)."""
     if init is None:
         return None
     if init == "bc":
@@ -460,9 +464,15 @@ def load_actor(init: str | None, env_id: str, n_inputs: int, n_outputs: int):
         network, flat, _ = load_gcnet(init.removeprefix("gcnet:"))
     else:
         raise SystemExit(f"--init must be 'bc' or 'gcnet:PATH', got {init!r}")
-    if network.time_input:
-        # The SB3 policy evaluates the actor on observations, which carry no clock.
-        raise SystemExit(f"--init {init}: a clock network (time_input) cannot warm-start PPO yet")
+    if network.time_input != clock:
+        # The SB3 policy evaluates the actor on the observations: the clock must be among them
+        # exactly when the network reads one.
+        hint = (
+            "a clock network: fine-tune it with baselines/ppo_sb3.py --clock"
+            if network.time_input
+            else "it has no clock input: leave out --clock"
+        )
+        raise SystemExit(f"--init {init}: {hint}")
     if (network.n_inputs, network.n_outputs) != (n_inputs, n_outputs):
         raise SystemExit(
             f"--init {init}: a network with {network.n_inputs} inputs and {network.n_outputs} "
@@ -539,6 +549,13 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="warm start: the actor from a G&CNET file (gcnet:PATH) or this suite's shipped "
         "network of the case (bc); default: the paper's RL actor from scratch",
+    )
+    parser.add_argument(
+        "--clock",
+        action="store_true",
+        help="the time of flight as the observation's last component and the actor's last input "
+        "(observation_clock=True, a clock network: GCNet(time_input=True)); needed to fine-tune "
+        "a clock network",
     )
     parser.add_argument(
         "--initial-conditions",
@@ -667,6 +684,8 @@ def training_env_options(args) -> dict:
         options["reward_velocity_fraction"] = args.reward_velocity_fraction
     if args.integrator_tolerance is not None:
         options["integrator_tolerance"] = args.integrator_tolerance
+    if getattr(args, "clock", False):
+        options["observation_clock"] = True
     return options
 
 
@@ -758,7 +777,7 @@ def main(argv: list[str] | None = None) -> None:
     resumed = None if args.resume is None else resume_recipe(args, parser)
     if resumed is not None and args.reward == "n+d":
         raise SystemExit("--resume is not supported with --reward n+d")
-    probe = gym.make(args.env)
+    probe = gym.make(args.env, observation_clock=args.clock)
     scenario = probe.unwrapped.scenario
     n_inputs = probe.observation_space.shape[0]
     n_outputs = probe.action_space.shape[0]
@@ -775,8 +794,10 @@ def main(argv: list[str] | None = None) -> None:
     updates = 3 if args.quick and resumed is None else args.updates
 
     n_plus_d = args.reward == "n+d"
-    actor = load_actor(args.init, args.env, n_inputs, n_outputs)
-    network = GCNet.for_rl(n_inputs, n_outputs) if actor is None else actor[0]
+    actor = load_actor(args.init, args.env, n_inputs, n_outputs, clock=args.clock)
+    network = actor[0] if actor is not None else GCNet.for_rl(n_inputs, n_outputs)
+    if actor is None and args.clock:
+        network = dataclasses.replace(network, time_input=True)
     wrappers = uncertainty_wrappers(args)
     if n_plus_d:
         wrappers.append(RedistributionRecorder)

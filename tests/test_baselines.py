@@ -221,3 +221,68 @@ def test_the_arc_grid_and_tolerance_options_reach_every_training_lane():
     )
     env = batched_sb3_vec_env("SpaceGC/GTOC11-v0", n_envs=2, seed=0, **options)
     assert {lane.unwrapped.scenario.reward_velocity_fraction for lane in env.vector.envs} == {0.9}
+
+
+def test_sb3_clock_actor_reads_the_clock_that_the_integrated_network_reads(tmp_path):
+    """--clock: the observation's last component is the time of flight, the actor a clock network
+    (GCNet(time_input=True)) whose mean on the observation is the network the lanes integrate."""
+    import dataclasses
+
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from spacegc_envs.gcnet import save_gcnet
+
+    baseline = load_baseline()
+    net = dataclasses.replace(GCNet.for_rl(8, 4), time_input=True)
+    save_gcnet(tmp_path / "clock.npz", net, net.initial_parameters(seed=3))
+    init = f"gcnet:{tmp_path / 'clock.npz'}"
+    actor = baseline.load_actor(init, "SpaceGC/EarthMars-v0", 8, 4, clock=True)
+    with pytest.raises(SystemExit, match=r"ppo_sb3\.py --clock"):
+        baseline.load_actor(init, "SpaceGC/EarthMars-v0", 8, 4)
+    with pytest.raises(SystemExit, match="leave out --clock"):
+        baseline.load_actor("bc", "SpaceGC/Psyche-v0", 8, 4, clock=True)
+    env = DummyVecEnv(
+        [
+            lambda: gym.make(
+                "SpaceGC/EarthMars-v0",
+                control_mode="integrated",
+                network=net,
+                observation_clock=True,
+            )
+        ]
+    )
+    model = PPO(
+        baseline.GCNetActorCriticPolicy,
+        env,
+        n_steps=8,
+        batch_size=8,
+        device="cpu",
+        policy_kwargs={"actor": actor},
+    )
+    callback = baseline.SyncNetworkIntoEnvs()
+    callback.init_callback(model)
+    callback.on_rollout_start()
+    observation = env.reset()
+    for _ in range(4):
+        means = np.array(env.env_method("network_action"))
+        with torch.no_grad():
+            mean = model.policy.get_distribution(torch.as_tensor(observation)).distribution.mean
+        np.testing.assert_allclose(mean.numpy(), means, atol=1e-5)
+        observation, *_ = env.step(means)
+    assert observation[0, 7] > 0
+
+
+def test_sb3_baseline_quick_run_with_the_clock(tmp_path):
+    import subprocess
+    import sys
+
+    from spacegc_envs.gcnet import load_gcnet
+
+    command = [sys.executable, str(BASELINE), "--env", "SpaceGC/EarthMars-v0", "--quick"]
+    result = subprocess.run(
+        [*command, "--clock", "--out", str(tmp_path)], capture_output=True, text=True, timeout=600
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    network, _, _ = load_gcnet(tmp_path / "gcnet.npz")
+    assert network.time_input and network.n_inputs == 8

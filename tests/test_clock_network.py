@@ -193,14 +193,13 @@ def test_zero_order_hold_policy_reads_the_clock_from_info(tmp_path):
     assert result.results[0].position_error_m == info["position_error_m"]
 
 
-def test_time_of_flight_observation_is_the_clock_networks_input():
-    from spacegc_envs.wrappers import OrbitDeterminationError, TimeOfFlightObservation
+def test_observation_clock_is_the_clock_networks_input():
+    from spacegc_envs.wrappers import OrbitDeterminationError
 
     net, flat = clock_net()
     scenario = get_scenario("earth_mars")
     act = network_policy(net, flat, scenario)
-    clocked = TimeOfFlightObservation(gym.make(EM))
-    plain = gym.make(EM)
+    clocked, plain = gym.make(EM, observation_clock=True), gym.make(EM)
     assert clocked.observation_space.shape == (8,)
     observation, info = clocked.reset(seed=3)
     plain_observation, plain_info = plain.reset(seed=3)
@@ -213,20 +212,36 @@ def test_time_of_flight_observation_is_the_clock_networks_input():
         observation, *_, info = clocked.step(action)
         plain_observation, *_, plain_info = plain.step(action)
     assert observation[7] > 0
-    # With orbit-determination errors, in either order: the same perturbed state, the exact clock.
-    outer = TimeOfFlightObservation(OrbitDeterminationError(gym.make(EM), 1e7, 5.0, None))
-    inner = OrbitDeterminationError(TimeOfFlightObservation(gym.make(EM)), 1e7, 5.0, None)
-    first, second = outer.reset(seed=5)[0], inner.reset(seed=5)[0]
-    np.testing.assert_array_equal(first, second)
-    assert np.abs(first[:6] - plain.reset(seed=5)[0][:6]).max() > 0 and first[7] == 0.0
-    with pytest.raises(ValueError, match="flat Box"):
-        TimeOfFlightObservation(_DictObservation(gym.make(EM)))
+    # Orbit-determination errors move the observed position and velocity, never the clock.
+    noisy = OrbitDeterminationError(gym.make(EM, observation_clock=True), 1e7, 5.0, None)
+    seen = noisy.reset(seed=5)[0]
+    assert np.abs(seen[:6] - plain.reset(seed=5)[0][:6]).max() > 0 and seen[7] == 0.0
+    with pytest.raises(ValueError, match="observation_clock must be True or False"):
+        gym.make(EM, observation_clock=1)
 
 
-class _DictObservation(gym.ObservationWrapper):
-    def __init__(self, env):
-        super().__init__(env)
-        self.observation_space = gym.spaces.Dict({"state": env.observation_space})
-
-    def observation(self, observation):
-        return {"state": observation}
+def test_observation_clock_in_the_vector_env_and_network_action():
+    net, flat = clock_net()
+    kwargs = {"control_mode": "integrated", "network": net, "network_parameters": flat}
+    vector = gym.make_vec(EM, num_envs=2, observation_clock=True, **kwargs)
+    observations, _ = vector.reset(seed=[0, 1])
+    scalars = [gym.make(EM, observation_clock=True, **kwargs) for _ in range(2)]
+    for env, seed in zip(scalars, (0, 1), strict=True):
+        env.reset(seed=seed)
+    for _ in range(5):
+        actions = np.array(vector.call("network_action"))
+        observations, *_, infos = vector.step(actions)
+        np.testing.assert_array_equal(
+            observations[:, 7],
+            (infos["time_of_flight_s"] / vector.envs[0].units.time_s).astype(np.float32),
+        )
+        for i, env in enumerate(scalars):
+            observation, *_ = env.step(actions[i])
+            np.testing.assert_array_equal(observation, observations[i])
+            # The clock read from the observation (float32) or from the integrator (float64).
+            np.testing.assert_allclose(
+                env.unwrapped.network_action(observation),
+                env.unwrapped.network_action(),
+                rtol=0,
+                atol=1e-5,
+            )

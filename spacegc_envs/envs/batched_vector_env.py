@@ -634,12 +634,15 @@ class BatchedVectorEnv(VectorEnv):
             e_r, e_v = first._target.errors_many(states, t1)
         else:
             e_r, e_v = self._fixed_target_errors(states)
+        observations = states.T
+        if first._observation_clock:  # the time of flight appended (a clock network's input)
+            observations = np.column_stack([observations, t1])
         if every:
             rewards[:] = step_rewards
-            self._observations[:] = states.T
+            self._observations[:] = observations
         else:
             rewards[goes_on] = step_rewards[goes_on]
-            self._observations[goes_on] = states.T[goes_on]
+            self._observations[goes_on] = observations[goes_on]
         return {
             "time_of_flight_s": t1 * u.time_s,
             "position_error_m": e_r * u.length_m,

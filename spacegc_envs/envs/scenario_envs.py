@@ -46,6 +46,9 @@ length unit {length}, time unit sqrt(L^3 / mu), mass unit m0), in the {frame} fr
 | 0-2 | position x, y, z | L    |
 | 3-5 | velocity         | L/T  |
 {mass_row}
+
+With ``observation_clock=True`` one component more, last: the time of flight in T (0 at reset),
+the input a clock network (``GCNet(time_input=True)``) reads last.
 """
 
 _REWARD_TIME = """\
@@ -91,7 +94,7 @@ or invalid one raises an error. ``render_mode="rgb_array"`` returns a trajectory
 ``control_mode`` is ``"zoh"``, ``"integrated"`` (the G&CNET inside the equations of motion;
 ``network``, ``network_parameters``; tolerance 1e-12 by default) or ``"impulsive"``. The other
 integrator options (``integrator_compact_mode``, ``integrator_step_limit``, and for the landings
-``integrator_surface_screening``) are those of
+``integrator_surface_screening``) and ``observation_clock`` are those of
 :class:`~spacegc_envs.envs.spacecraft_env.SpacecraftGuidanceEnv`.
 
 ``gymnasium.make_vec("{env_id}", num_envs=8, **kwargs)`` gives a batched vector env: all lanes

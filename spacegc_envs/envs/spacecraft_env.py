@@ -83,7 +83,9 @@ class SpacecraftGuidanceEnv(gym.Env):
     default the paper's RL architecture with deterministic initial weights; ``network="bc"``
     flies the package's trained network of that method for this scenario,
     :mod:`spacegc_envs.policies`), ``observation_dtype``
-    (default float32),
+    (default float32), ``observation_clock`` (default off: the observation is the state; on, the
+    non-dimensional time of flight is appended, the last input of a clock network,
+    :mod:`spacegc_envs.gcnet`),
     ``integrator_tolerance`` (heyoka's ``tol``; default machine epsilon, and 1e-12 in integrated
     mode, where each Taylor order of the network is expensive: see
     :attr:`~spacegc_envs.envs.control_modes.IntegratedPolicy.default_tolerance`),
@@ -113,6 +115,7 @@ class SpacecraftGuidanceEnv(gym.Env):
         network: GCNet | None = None,
         network_parameters=None,
         observation_dtype: type = np.float32,
+        observation_clock: bool = False,
         integrator_tolerance: float | None = None,
         integrator_compact_mode: bool | None = None,
         integrator_step_limit: int = DEFAULT_INTEGRATOR_STEP_LIMIT,
@@ -141,6 +144,9 @@ class SpacecraftGuidanceEnv(gym.Env):
                 f"integrator_step_limit must be a positive int, got {integrator_step_limit!r}"
             )
         self._taylor_step_limit = integrator_step_limit
+        if not isinstance(observation_clock, bool):
+            raise ValueError(f"observation_clock must be True or False, got {observation_clock!r}")
+        self._observation_clock = observation_clock
         if not isinstance(integrator_surface_screening, bool):
             raise ValueError(
                 f"integrator_surface_screening must be True or False, got "
@@ -213,14 +219,15 @@ class SpacecraftGuidanceEnv(gym.Env):
         # Mass up to 2 m0: initial-condition errors may start an episode heavier than nominal.
         low = [-position_bound] * 3 + [-speed_bound] * 3 + [0.0]
         high = [position_bound] * 3 + [speed_bound] * 3 + [2.0]
-        self.observation_space = gym.spaces.Box(
-            np.array(low[: self._dimension], dtype=dtype),
-            np.array(high[: self._dimension], dtype=dtype),
-            dtype=dtype,
-        )
-        self._observation_dtype = dtype
+        low, high = low[: self._dimension], high[: self._dimension]
         self._step_interval = s.action_interval_s / u.time_s
         self._time_limit = s.time_of_flight_limit_s / u.time_s
+        if observation_clock:
+            low, high = [*low, 0.0], [*high, self._time_limit]
+        self.observation_space = gym.spaces.Box(
+            np.array(low, dtype=dtype), np.array(high, dtype=dtype), dtype=dtype
+        )
+        self._observation_dtype = dtype
         self._step_limit = s.step_limit
         self._time_reward_scale = u.time_s / s.objective_time_scale_s
         self._exhaust_velocity_m_s = s.exhaust_velocity_m_s if s.has_mass else math.inf
@@ -425,15 +432,20 @@ class SpacecraftGuidanceEnv(gym.Env):
         """The integrated-mode network's action (its mean) at ``observation`` (default: now).
 
         A clock network (``time_input``) also needs the time of flight: now's by default; with
-        an ``observation`` give ``time_of_flight_s`` too."""
+        an ``observation`` give ``time_of_flight_s`` too, or an observation of an environment
+        with ``observation_clock``, whose last component is the clock."""
         policy = self._integrated_policy("network_action")
         clock = policy.network.time_input
+        time = None
         if observation is None:
             state = self._state[: self._dimension]
-            time = self._integrator.time if clock and time_of_flight_s is None else None
+            if clock and time_of_flight_s is None:
+                time = self._integrator.time
         else:
-            state = observation
-            time = None
+            state = np.asarray(observation, dtype=np.float64)
+            if self._observation_clock and state.shape[-1:] == (self._dimension + 1,):
+                state, seen = state[..., : self._dimension], state[..., self._dimension]
+                time = seen if clock and time_of_flight_s is None else None
         if time_of_flight_s is not None:
             if not clock:
                 raise ValueError("time_of_flight_s is for a clock network; this one has no clock")
@@ -502,6 +514,8 @@ class SpacecraftGuidanceEnv(gym.Env):
         return a
 
     def _observation(self) -> np.ndarray:
+        if self._observation_clock:
+            return np.append(self._state, self._integrator.time).astype(self._observation_dtype)
         return self._state.astype(self._observation_dtype)
 
     def _resolve(self, outcome: int, t_next: float) -> str | None:

@@ -35,12 +35,9 @@ step_before(action)))``), so it also goes on the lanes of the batched vector env
 The paper's magnitudes per scenario are in :mod:`spacegc_envs.wrappers.presets`. Reward
 redistribution (causal wrapper, the N + D form) is in :mod:`spacegc_envs.wrappers.redistribution`;
 its SB3 and TorchRL adapters are in :mod:`spacegc_envs.integrations`.
-:class:`TimeOfFlightObservation` appends the non-dimensional time of flight to the observation,
-the last input of a clock network (``GCNet(time_input=True)``).
 """
 
 from spacegc_envs.wrappers._common import SplitStepWrapper
-from spacegc_envs.wrappers.clock_observation import TimeOfFlightObservation
 from spacegc_envs.wrappers.initial_conditions import InitialConditionError
 from spacegc_envs.wrappers.missed_thrust import MissedThrust
 from spacegc_envs.wrappers.orbit_determination import OrbitDeterminationError
@@ -88,7 +85,6 @@ __all__ = [
     "SplitStepWrapper",
     "ThrustExecutionError",
     "ThrustExecutionPreset",
-    "TimeOfFlightObservation",
     "UncertaintyPresets",
     "get_preset",
     "get_presets",
