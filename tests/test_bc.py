@@ -269,3 +269,12 @@ def test_clock_input_is_the_schedules_time_of_flight(bc):
     # The nominal start has the clock 0, as an episode's start has.
     np.testing.assert_allclose(clocked.states[:, 7].numpy(), [0.0, tf / 2, tf], atol=1e-5)
     assert torch.all(clocked.states[:, :7] == 0.0)
+
+
+def test_the_earth_mars_clock_recipe_is_the_earth_mars_recipe_with_the_clock(bc):
+    clock = bc.load_recipe(ROOT / "baselines" / "bc_recipes" / "earth_mars_clock.json")
+    plain = bc.load_recipe("earth_mars")
+    assert bc.network_of(clock).n_inputs == 8 and clock["network"].pop("time_input") is True
+    for recipe in (clock, plain):
+        del recipe["notes"], recipe["source"], recipe["network"]["notes"]
+    assert clock == plain

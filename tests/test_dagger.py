@@ -259,11 +259,9 @@ def test_relabelled_examples_of_a_clock_network_keep_their_clock(dagger):
 
 def test_dagger_smallest_run_of_an_earth_mars_clock_network(dagger, tmp_path):
     bc = dagger.bc
-    recipe = json.loads((ROOT / "baselines" / "bc_recipes" / "earth_mars.json").read_text())
-    recipe["network"]["time_input"] = True
-    (tmp_path / "recipe.json").write_text(json.dumps(recipe))
+    recipe = ROOT / "baselines" / "bc_recipes" / "earth_mars_clock.json"
     start = tmp_path / "bc"
-    bc.main(["--recipe", str(tmp_path / "recipe.json"), "--quick", "--out", str(start)])
+    bc.main(["--recipe", str(recipe), "--quick", "--out", str(start)])
     options = ["--episodes", "1", "--states", "2", "--dev-samples", "1", "--epochs", "1"]
     options += ["--count", "20", "--rounds", "1", "--kinds", "ZOH"]
     run = tmp_path / "dagger"
