@@ -436,21 +436,19 @@ class SpacecraftGuidanceEnv(gym.Env):
         with ``observation_clock``, whose last component is the clock."""
         policy = self._integrated_policy("network_action")
         clock = policy.network.time_input
-        time = None
         if observation is None:
             state = self._state[: self._dimension]
-            if clock and time_of_flight_s is None:
-                time = self._integrator.time
+            time = self._integrator.time if clock else None
         else:
-            state = np.asarray(observation, dtype=np.float64)
+            state, time = np.asarray(observation, dtype=np.float64), None
             if self._observation_clock and state.shape[-1:] == (self._dimension + 1,):
                 state, seen = state[..., : self._dimension], state[..., self._dimension]
-                time = seen if clock and time_of_flight_s is None else None
-        if time_of_flight_s is not None:
+                time = seen if clock else None
+        if time_of_flight_s is not None:  # a given clock wins over now's or the observation's
             if not clock:
                 raise ValueError("time_of_flight_s is for a clock network; this one has no clock")
             time = float(time_of_flight_s) / self.units.time_s
-        return policy.mean_action(np.asarray(state, dtype=np.float64), time)
+        return policy.mean_action(state, time)
 
     def _make_stage_integrator(
         self, stage: int, batch_size: int | None = None, screened: bool = False
