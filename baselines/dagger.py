@@ -24,7 +24,14 @@ the paper names as BC's weakness and leaves to future work). DAgger (Ross, Gordo
    nominal time of flight (an episode that strays far is cut there too: a visited state farther
    than ``--max-distance`` initial-condition boxes from every known extremal point is dropped); and
    ``--start-states`` starts drawn as the IC preset draws them (the IC episodes' own starts, one
-   per episode, cover its six- or seven-dimensional box thinly).
+   per episode, cover its six- or seven-dimensional box thinly); and ``--tube-states`` states
+   of the nominal extremal at random times before ``--time-fraction`` of its time of flight,
+   displaced as the OD preset displaces an observation (uniform per component within
+   ``--tube-scale`` times its position and velocity errors). These are DART's states (Laskey et
+   al., 2017: the expert's corrections from small disturbances of its own path), the ones a
+   flight under orbit-determination, missed-thrust or thrust errors leaves the tube by; they need
+   no flying (``--episodes 0`` relabels them alone), and solve from the nominal's neighbouring
+   point in a few continuation steps.
 3. **Solve** the free-final-time optimal control problem from each state (indirect shooting with
    H = 0 at the stored solution's smoothing; :class:`~spacegc_envs.expert.shooting.Shooter`).
    Warm start: the nearest point, in the network's standardised inputs, of every extremal known
@@ -262,6 +269,33 @@ def preset_starts(nominal: np.ndarray, scenario: str, count: int, rng) -> list:
     ]
 
 
+def tube_states(
+    times: np.ndarray,
+    z: np.ndarray,
+    time_limit: float,
+    scenario: str,
+    scale: float,
+    count: int,
+    rng,
+) -> list:
+    """(kind, seed, state, elapsed time) of ``count`` states of the extremal sampled at
+    ``times`` (z: (len(times), 2n), non-dimensional), each at a random sample time below
+    ``time_limit``, displaced uniformly per component within ``scale`` times the OD preset's
+    position and velocity errors (mass untouched)."""
+    preset = get_preset(scenario, "OD")
+    units = get_scenario(scenario).units
+    n = z.shape[1] // 2
+    half_width = np.zeros(n)
+    half_width[:3] = scale * preset.position_error_m / units.length_m
+    half_width[3:6] = scale * preset.velocity_error_m_s / units.velocity_m_s
+    usable = np.flatnonzero(times < time_limit)
+    picked = []
+    for k in rng.choice(usable, size=count):
+        state = z[k, :n] + rng.uniform(-1.0, 1.0, n) * half_width
+        picked.append(("tube", -1, state, float(times[k])))
+    return picked
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="psyche", help="gtoc11, psyche or 67p")
@@ -280,6 +314,14 @@ def main(argv: list[str] | None = None) -> None:
         default=0,
         help="starts drawn from the IC preset's box per round, relabelled beside the visited states",
     )
+    parser.add_argument(
+        "--tube-states",
+        type=int,
+        default=0,
+        help="states of the nominal extremal displaced within --tube-scale x the OD preset's "
+        "errors, relabelled beside the visited states each round (DART's disturbances)",
+    )
+    parser.add_argument("--tube-scale", type=float, default=1.0)
     parser.add_argument("--time-fraction", type=float, default=0.9)
     parser.add_argument("--max-distance", type=float, default=50.0)
     parser.add_argument("--samples", type=int, default=100, help="labels per relabelled arc")
@@ -324,8 +366,12 @@ def main(argv: list[str] | None = None) -> None:
     # elapsed time t, lasting T - t, to the target's state at T (the BGOE data's convention too:
     # its target does not move, it is Mars at the nominal arrival).
     fixed_time = scenario.target_motion != "fixed"
-    if args.rounds < 1 or args.episodes < 1 or args.states < 1 or args.first_round < 1:
-        parser.error("--rounds, --first-round, --episodes and --states must be >= 1")
+    if args.rounds < 1 or args.episodes < 0 or args.states < 1 or args.first_round < 1:
+        parser.error("--rounds, --first-round and --states must be >= 1, --episodes >= 0")
+    if args.tube_states < 0 or args.start_states < 0 or not args.tube_scale > 0:
+        parser.error("--tube-states and --start-states must be >= 0 and --tube-scale > 0")
+    if args.episodes + args.tube_states + args.start_states == 0:
+        parser.error("nothing to relabel: give --episodes, --tube-states or --start-states")
     if not 0.0 < args.relabelled_share < 1.0:
         parser.error(f"--relabelled-share must lie in (0, 1), got {args.relabelled_share!r}")
     if args.hold_hamiltonian and (fixed_time or not scenario.has_mass):
@@ -410,15 +456,19 @@ def main(argv: list[str] | None = None) -> None:
     print(f"round 0 (start) dev: {json.dumps(score)}", flush=True)
     for round_index in range(args.first_round, args.first_round + args.rounds):
         tick = time.perf_counter()
-        flown = fly(path, env_id, kinds, args.episodes, round_index)
-        picked = visited_states(
-            flown,
-            args.states,
-            args.time_fraction * solution.time_of_flight,
-            scenario.units,
-            get_presets(name).evaluation_action_interval_s,
-        )
+        flown, picked = None, []
+        if args.episodes:
+            flown = fly(path, env_id, kinds, args.episodes, round_index)
+            picked = visited_states(
+                flown,
+                args.states,
+                args.time_fraction * solution.time_of_flight,
+                scenario.units,
+                get_presets(name).evaluation_action_interval_s,
+            )
         picked += preset_starts(solution.initial_state, name, args.start_states, rng)
+        time_limit = args.time_fraction * solution.time_of_flight
+        picked += tube_states(t, z, time_limit, name, args.tube_scale, args.tube_states, rng)
         fly_wall = time.perf_counter() - tick
         tick = time.perf_counter()
         tally = {"picked": len(picked), "too_far": 0, "failed": 0, "below_surface": 0, "solved": 0}
@@ -465,7 +515,7 @@ def main(argv: list[str] | None = None) -> None:
         tick = time.perf_counter()
         score = dev_score(path, env_id, args.dev_samples)
         dev_wall = time.perf_counter() - tick
-        flown_rate = {kind: flown.convergence_percent(kind)[1] for kind in kinds}
+        flown_rate = {} if flown is None else {k: flown.convergence_percent(k)[1] for k in kinds}
         entry = {
             "round": round_index,
             "flown_training_seeds_x_percent": flown_rate,
