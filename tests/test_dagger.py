@@ -136,6 +136,27 @@ def test_visited_states_with_the_action_interval_have_exact_elapsed_times(dagger
     assert [(p[2][0], p[3]) for p in picked] == [(0.0, 0.0), (5.0, 5.0), (10.0, 10.0)]
 
 
+def test_tube_states_lie_in_the_od_box_about_the_extremal_before_the_time_limit(dagger):
+    from spacegc_envs.scenarios import get_scenario
+    from spacegc_envs.wrappers.presets import get_preset
+
+    units, od = get_scenario("psyche").units, get_preset("psyche", "OD")
+    times = np.linspace(0.0, 10.0, 11)
+    z = np.tile(np.arange(14.0), (11, 1)) + times[:, None]  # a made-up extremal, 7 + 7 columns
+    picked = dagger.tube_states(times, z, 4.5, "psyche", 2.0, 300, np.random.default_rng(1))
+    assert len(picked) == 300 and {p[:2] for p in picked} == {("tube", -1)}
+    elapsed = np.array([p[3] for p in picked])
+    assert set(elapsed) == {0.0, 1.0, 2.0, 3.0, 4.0}  # every sample time below 4.5, none after
+    offset = np.array([p[2] for p in picked]) - z[elapsed.astype(int), :7]
+    dr, dv = (
+        2.0 * od.position_error_m / units.length_m,
+        2.0 * od.velocity_error_m_s / units.velocity_m_s,
+    )
+    assert np.all(np.abs(offset[:, :3]) <= dr) and np.abs(offset[:, :3]).max() > 0.9 * dr
+    assert np.all(np.abs(offset[:, 3:6]) <= dv) and np.abs(offset[:, 3:6]).max() > 0.9 * dv
+    assert np.all(offset[:, 6] == 0.0)  # the mass is not displaced
+
+
 def test_dagger_smallest_run(dagger, tmp_path, capsys):
     dagger.main(
         [
@@ -188,6 +209,40 @@ def test_dagger_smallest_run(dagger, tmp_path, capsys):
     assert card["training"]["samples_seen"] == start + card["training"]["round_samples_seen"]
     assert card["data"]["relabelled_examples"] == history[1]["relabelled_examples"]
     assert "round 1:" in capsys.readouterr().out
+
+
+def test_dagger_relabels_tube_states_without_flying(dagger, tmp_path):
+    """--episodes 0 --tube-states N: no episode is flown (no flown rates), the N displaced points
+    of the nominal are relabelled, and the round trains and scores as before."""
+    dagger.main(
+        [
+            "--rounds",
+            "1",
+            "--count",
+            "20",
+            "--epochs",
+            "1",
+            "--episodes",
+            "0",
+            "--tube-states",
+            "2",
+            "--tube-scale",
+            "0.5",
+            "--dev-samples",
+            "1",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    entry = json.loads((tmp_path / "history.json").read_text())[1]
+    assert entry["flown_training_seeds_x_percent"] == {} and entry["wall_s"]["fly"] < 1.0
+    assert entry["states"]["picked"] == 2 and entry["states"]["solved"] >= 1
+    assert entry["relabelled_examples"] == 100 * entry["states"]["solved"]
+
+
+def test_dagger_refuses_a_round_with_nothing_to_relabel(dagger, tmp_path):
+    with pytest.raises(SystemExit):
+        dagger.main(["--episodes", "0", "--out", str(tmp_path)])
 
 
 class ZeroExamples:
