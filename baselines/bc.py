@@ -16,7 +16,10 @@ the whole pipeline (data, training, one integrated episode) in about half a minu
 
 The examples come from our own indirect solutions (``spacegc_envs.expert``): ``--data DIR`` reuses
 a dataset made by ``spacegc-envs generate``, otherwise one is generated with the recipe's bundles
-into ``OUT/bgoe_data`` (replaced on a re-run, reusable with ``--data``).
+into ``OUT/bgoe_data`` (replaced on a re-run, reusable with ``--data``). The bundles are made about
+the scenario's stored nominal extremal, or, with ``data.aim_point_fraction`` f (Earth-Mars), about
+the extremal that stops f c_r inside the event sphere (``spacegc_envs.expert.aim_point``: it
+crosses the sphere slower than the nominal, leaving the network a margin under c_v).
 The network is the paper's BC G&CNET (3 x 32 sine hidden layers, tanh output, the environments'
 action meaning). Its inputs are standardised with the training data's per-component mean and
 standard deviation, and that affine map is folded into the first layer's weights and biases when
@@ -54,8 +57,9 @@ import numpy as np
 import torch
 
 import spacegc_envs  # noqa: F401  (registration)
+from spacegc_envs.expert.aim_point import aim_inside_sphere
 from spacegc_envs.expert.bgoe import Bundle, generate, read_manifest, torch_dataset
-from spacegc_envs.expert.solutions import load_solution
+from spacegc_envs.expert.solutions import Solution, load_solution
 from spacegc_envs.gcnet import GCNet, save_gcnet
 from spacegc_envs.scenarios import ENV_IDS, get_scenario, resolve_scenario_name
 
@@ -127,6 +131,16 @@ def load_recipe(source: str | Path) -> dict:
             raise ValueError(f"{path}: unknown bundle keys {sorted(unknown)}")
     if not bundles:
         raise ValueError(f"{path}: data.bundles is empty")
+    aim = data.get("aim_point_fraction")
+    if aim is not None:
+        scenario = get_scenario(recipe["scenario"])
+        if not (isinstance(aim, float) and 0.0 < aim < 1.0):
+            raise ValueError(f"{path}: data.aim_point_fraction must lie in (0, 1), got {aim!r}")
+        if scenario.target_motion == "fixed":
+            raise ValueError(
+                f"{path}: data.aim_point_fraction is for a moving target's fixed-time "
+                f"rendezvous (Earth-Mars), not {scenario.name!r}"
+            )
     data["bundles"] = [asdict(b) for b in bundles]
     for where, key in ((data, "seed"), (training, "seed")):
         if not (isinstance(where[key], int) and 0 <= where[key] < TRAINING_SEED_LIMIT):
@@ -632,13 +646,22 @@ def data_summary(directory: Path) -> dict:
 
 
 # -------------------------------------------------------------------------------------- main
+def recipe_solution(recipe: dict) -> Solution:
+    """The extremal the recipe's BGOE bundles are made about: the scenario's nominal, or with
+    ``data.aim_point_fraction`` f the one that stops f c_r inside the event sphere
+    (:func:`spacegc_envs.expert.aim_point.aim_inside_sphere`)."""
+    solution = load_solution(recipe["scenario"])
+    fraction = recipe["data"].get("aim_point_fraction")
+    return solution if fraction is None else aim_inside_sphere(solution, fraction)
+
+
 def generate_recipe_data(recipe: dict, directory: Path) -> Path:
     """Write the recipe's BGOE dataset to ``directory`` (beside a run's other outputs, reusable
     with ``--data``; an earlier one there is replaced) and return it."""
     shutil.rmtree(directory, ignore_errors=True)
     data = recipe["data"]
     generate(
-        load_solution(recipe["scenario"]),
+        recipe_solution(recipe),
         directory,
         bundles=tuple(Bundle(**b) for b in data["bundles"]),
         seed=data["seed"],

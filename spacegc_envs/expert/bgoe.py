@@ -695,6 +695,7 @@ def generate(
         "box": {"dr": generator.box[0], "dv": generator.box[1]},
         "box_scale": generator.box_scale,
         "nominal_time_of_flight": generator.solution.time_of_flight,
+        "nominal": generator.solution.label,
         "seed": seed,
         "bundles": bundle_reports,
         "chunks": chunks,

@@ -70,10 +70,19 @@ class Solution:
     surface_check: dict | None = None
     trajectory_t: np.ndarray | None = None
     trajectory_z: np.ndarray | None = None
+    # A fixed-time extremal that ends off the target: its final position and velocity are the
+    # target's state at tf plus this (6,) offset (spacegc_envs.expert.aim_point); None: on it.
+    target_offset: np.ndarray | None = None
 
     @property
     def problem(self) -> Problem:
         return Problem.of(self.scenario)
+
+    def final_target(self) -> np.ndarray:
+        """The position and velocity (6,) the extremal ends at: the target's state at tf, plus
+        :attr:`target_offset` where it aims off the target."""
+        target = self.problem.target_state(self.time_of_flight)
+        return target if self.target_offset is None else target + self.target_offset
 
     @property
     def final_mass_fraction(self) -> float:
@@ -111,6 +120,8 @@ class Solution:
         }
         if self.surface_check is not None:
             data["surface_check"] = self.surface_check
+        if self.target_offset is not None:
+            data["target_offset"] = self.target_offset.tolist()
         if self.trajectory_t is not None:
             data["trajectory"] = {
                 "t": self.trajectory_t.tolist(),
@@ -185,6 +196,9 @@ def load_solution(path_or_scenario: str | Path) -> Solution:
             surface_check=data.get("surface_check"),
             trajectory_t=None if trajectory is None else np.array(trajectory["t"]),
             trajectory_z=None if trajectory is None else np.array(trajectory["z"]),
+            target_offset=(
+                None if data.get("target_offset") is None else np.array(data["target_offset"])
+            ),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise SolutionFileError(f"{path}: missing or malformed field ({exc})") from exc
