@@ -50,7 +50,9 @@ the paper names as BC's weakness and leaves to future work). DAgger (Ross, Gordo
 
 Scenarios whose target is fixed in their frame (GTOC11 in its rotating frame, Psyche, 67P) are
 re-solved with a free final time from each state; Earth-Mars (Mars moves, the time of flight T is
-fixed) with the fixed time T - t from a state at elapsed time t, to Mars' state at T.
+fixed) with the fixed time T - t from a state at elapsed time t, to Mars' state at T (or, for a
+network of a recipe with ``data.aim_point_fraction``, to that recipe's aim point co-moving with
+Mars: ``--recipe``).
 A clock network (``time_input``, fixed-time cases only) is relabelled with its clock: each label
 carries the time flown at it (t plus its time along the arc), and the BGOE examples theirs
 (``bc.with_clock``).
@@ -82,7 +84,7 @@ from spacegc_envs.evaluation.protocol import CURRENT_PROTOCOL, TRAINING_SEED_LIM
 from spacegc_envs.evaluation.runner import evaluate
 from spacegc_envs.expert.bgoe import ic_box, torch_dataset
 from spacegc_envs.expert.shooting import Shooter
-from spacegc_envs.expert.solutions import load_solution, propagate_solution
+from spacegc_envs.expert.solutions import propagate_solution
 from spacegc_envs.gcnet import load_gcnet, save_gcnet
 from spacegc_envs.policies import load as load_policy
 from spacegc_envs.scenarios import ENV_IDS, SurfaceEvent, get_scenario
@@ -303,6 +305,12 @@ def main(argv: list[str] | None = None) -> None:
         "--init", type=Path, default=None, help="gcnet.npz to start from (default: shipped BC)"
     )
     parser.add_argument("--card", type=Path, default=None, help="its card.json (input statistics)")
+    parser.add_argument(
+        "--recipe",
+        default=None,
+        help="the BC recipe the network was trained with (default: the scenario's committed one): "
+        "its bundles make the original examples, its data.aim_point_fraction the re-solves' target",
+    )
     parser.add_argument("--data", type=Path, default=None, help="the original BGOE dataset")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--kinds", nargs="+", default=list(UNCERTAINTY_KINDS))
@@ -401,7 +409,9 @@ def main(argv: list[str] | None = None) -> None:
         np.array(card["training"]["input_mean"]),
         np.array(card["training"]["input_std"]),
     )
-    recipe = bc.load_recipe(name)
+    recipe = bc.load_recipe(args.recipe or name)
+    if recipe["scenario"] != name:
+        parser.error(f"--recipe is a {recipe['scenario']} recipe, not {name}'s")
     recipe["training"].update({"epochs": args.epochs, "lr": args.lr, "seed": args.seed})
     recipe["training"]["lr_final"] = args.lr / 10.0
 
@@ -420,11 +430,11 @@ def main(argv: list[str] | None = None) -> None:
     samples_seen = start_samples
     print(f"{name}: {len(original)} original examples from {data}", flush=True)
 
-    solution = load_solution(name)
+    solution = bc.recipe_solution(recipe)  # the nominal, or the recipe's aim point
     problem = solution.problem
     n = problem.n
     if fixed_time:
-        shooter = Shooter(problem, final_target=problem.target_state(solution.time_of_flight))
+        shooter = Shooter(problem, final_target=solution.final_target())
     elif args.hold_hamiltonian:
         shooter = Shooter(problem, free_time=True, hamiltonian=solution.hamiltonian)
     else:

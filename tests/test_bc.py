@@ -278,3 +278,29 @@ def test_the_earth_mars_clock_recipe_is_the_earth_mars_recipe_with_the_clock(bc)
     for recipe in (clock, plain):
         del recipe["notes"], recipe["source"], recipe["network"]["notes"]
     assert clock == plain
+
+
+def test_the_earth_mars_aim_recipe_is_the_clock_recipe_aimed_inside_the_sphere(bc):
+    recipes = ROOT / "baselines" / "bc_recipes"
+    aim = bc.load_recipe(recipes / "earth_mars_aim.json")
+    clock = bc.load_recipe(recipes / "earth_mars_clock.json")
+    assert aim["data"].pop("aim_point_fraction") == 0.6
+    for recipe in (aim, clock):
+        del recipe["notes"], recipe["source"]
+    assert aim == clock
+    # The bundles' extremal: the nominal without the key, the aimed one with it.
+    assert bc.recipe_solution(clock).target_offset is None
+    aim["data"]["aim_point_fraction"] = 0.6
+    offset = bc.recipe_solution(aim).target_offset
+    radius = get_scenario("earth_mars").event.radius_m / get_scenario("earth_mars").units.length_m
+    assert np.linalg.norm(offset[:3]) == pytest.approx(0.6 * radius) and not offset[3:].any()
+
+
+@pytest.mark.parametrize(("scenario", "fraction"), [("earth_mars", 1.5), ("psyche", 0.5)])
+def test_an_aim_point_the_recipe_cannot_have_is_refused(bc, tmp_path, scenario, fraction):
+    recipe = json.loads((ROOT / "baselines" / "bc_recipes" / f"{scenario}.json").read_text())
+    recipe["data"]["aim_point_fraction"] = fraction
+    path = tmp_path / "aim.json"
+    path.write_text(json.dumps(recipe))
+    with pytest.raises(ValueError, match="aim_point_fraction"):
+        bc.load_recipe(path)
