@@ -468,7 +468,7 @@ def load_actor(init: str | None, env_id: str, n_inputs: int, n_outputs: int, clo
         # The SB3 policy evaluates the actor on the observations: the clock must be among them
         # exactly when the network reads one.
         hint = (
-            "a clock network: fine-tune it with baselines/ppo_sb3.py --clock"
+            "a clock network: fine-tune it with --clock"
             if network.time_input
             else "it has no clock input: leave out --clock"
         )

@@ -31,7 +31,9 @@ The lanes are one heyoka batch integrator (``gymnasium.make_vec``, wrapped by To
 being trained and only the exploration perturbation is held over each step. Sampled actions are
 clipped to the action box on the way to the environment (the stored action and its
 log-probability stay unclipped, as in SB3). ``--initial-conditions IC`` draws every episode's
-start from the case's IC preset, as the paper's RL does. ``--control-mode zoh`` (and
+start from the case's IC preset, as the paper's RL does. ``--init`` (a BC network's SIREN layers,
+say) makes the lanes integrate that architecture, and ``--clock`` a clock network, as in
+``ppo_sb3.py``. ``--control-mode zoh`` (and
 ``--action-interval-s``) hold the sampled actions over each step instead, as in
 ``ppo_sb3.py``.
 
@@ -46,6 +48,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import json
 import math
 import sys
@@ -187,16 +190,21 @@ def make_env(
     gamma: float,
     scenario_options: dict | None = None,
     control_mode: str = "integrated",
+    network: GCNet | None = None,
 ):
     """The TorchRL environment on ``n_envs`` batched lanes, ``lane_wrappers`` on each lane
-    (``ppo_sb3.uncertainty_wrappers``: the recipe's IC and other uncertainty presets)."""
+    (``ppo_sb3.uncertainty_wrappers``: the recipe's IC and other uncertainty presets). In
+    integrated mode the lanes integrate ``network``'s architecture (default: the paper's RL
+    G&CNET), whose weights the training loads into them before every batch."""
     warnings.filterwarnings("ignore", message="Support of VecNormV2 for containers")
+    integrated = control_mode == "integrated"
     vector = gym.make_vec(
         env_id,
         num_envs=n_envs,
         control_mode=control_mode,
         autoreset_mode=AutoresetMode.DISABLED,  # TorchRL resets finished lanes itself
         lane_wrappers=lane_wrappers,
+        **({"network": network} if integrated and network is not None else {}),
         **(scenario_options or {}),
     )
     outcomes = EpisodeOutcomes(vector)
@@ -245,6 +253,7 @@ def train(args, network: GCNet, flat, card: PolicyCard | None = None, log=print)
         args.gamma,
         training_env_options(args),
         args.control_mode,
+        network,
     )
     scenario = vector.envs[0].unwrapped.scenario
     n_actions = env.action_spec.shape[-1]
@@ -349,10 +358,12 @@ def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     torch.set_num_threads(1)
     args.out.mkdir(parents=True, exist_ok=True)
-    probe = gym.make(args.env)
+    probe = gym.make(args.env, observation_clock=args.clock)
     sizes = (probe.observation_space.shape[0], probe.action_space.shape[0])
-    actor = load_actor(args.init, args.env, *sizes)
+    actor = load_actor(args.init, args.env, *sizes, clock=args.clock)
     network = GCNet.for_rl(*sizes) if actor is None else actor[0]
+    if actor is None and args.clock:
+        network = dataclasses.replace(network, time_input=True)
     flat = None if actor is None else actor[1]
     card = PolicyCard(
         args,

@@ -93,6 +93,35 @@ def test_torchrl_training_syncs_every_batch_into_the_batched_env(tmp_path):
     assert curve[-1]["samples"] == 3 * (curve[0]["samples"])
 
 
+def test_torchrl_lanes_integrate_the_warm_start_architecture():
+    """A warm start from a SIREN BC network (the same 2,500 parameters as the paper's softplus RL
+    actor, so a weight vector alone cannot tell them apart): the lanes must integrate the SIREN
+    function, the one the actor evaluates."""
+    from spacegc_envs import policies
+
+    baseline = load_torchrl_baseline()
+    shipped = policies.load("bc", "psyche")
+    assert shipped.network.n_parameters == GCNet.for_rl(7, 4).n_parameters
+    env, vector, _ = baseline.make_env("SpaceGC/Psyche-v0", 2, 0, [], 0.99, network=shipped.network)
+    mean_network, actor, _ = baseline.make_agent(
+        shipped.network, shipped.parameters, 4, env.action_spec, 0.1
+    )
+    vector.call("set_network_parameters", baseline.flat_parameters(mean_network))
+    with torch.no_grad():
+        loc = actor(env.reset())["loc"].numpy()
+    np.testing.assert_allclose(loc, np.array(vector.call("network_action")), atol=1e-5)
+    assert np.abs(loc).max() > 0.5  # the BC network's actions, not a fresh actor's near-zero ones
+
+
+def test_torchrl_baseline_quick_run_with_the_clock(tmp_path):
+    from spacegc_envs.gcnet import load_gcnet
+
+    baseline = load_torchrl_baseline()
+    baseline.main(["--env", "SpaceGC/EarthMars-v0", "--quick", "--clock", "--out", str(tmp_path)])
+    network, _, _ = load_gcnet(tmp_path / "gcnet.npz")
+    assert network.time_input and network.n_inputs == 8
+
+
 class _ScriptedVectorEnv(gym.vector.VectorEnv):
     """Three lanes whose rewards and episode ends are given in advance."""
 
@@ -238,7 +267,7 @@ def test_sb3_clock_actor_reads_the_clock_that_the_integrated_network_reads(tmp_p
     save_gcnet(tmp_path / "clock.npz", net, net.initial_parameters(seed=3))
     init = f"gcnet:{tmp_path / 'clock.npz'}"
     actor = baseline.load_actor(init, "SpaceGC/EarthMars-v0", 8, 4, clock=True)
-    with pytest.raises(SystemExit, match=r"ppo_sb3\.py --clock"):
+    with pytest.raises(SystemExit, match="fine-tune it with --clock"):
         baseline.load_actor(init, "SpaceGC/EarthMars-v0", 8, 4)
     with pytest.raises(SystemExit, match="leave out --clock"):
         baseline.load_actor("bc", "SpaceGC/Psyche-v0", 8, 4, clock=True)
