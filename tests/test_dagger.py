@@ -214,26 +214,8 @@ def test_dagger_smallest_run(dagger, tmp_path, capsys):
 def test_dagger_relabels_tube_states_without_flying(dagger, tmp_path):
     """--episodes 0 --tube-states N: no episode is flown (no flown rates), the N displaced points
     of the nominal are relabelled, and the round trains and scores as before."""
-    dagger.main(
-        [
-            "--rounds",
-            "1",
-            "--count",
-            "20",
-            "--epochs",
-            "1",
-            "--episodes",
-            "0",
-            "--tube-states",
-            "2",
-            "--tube-scale",
-            "0.5",
-            "--dev-samples",
-            "1",
-            "--out",
-            str(tmp_path),
-        ]
-    )
+    options = "--rounds 1 --count 20 --epochs 1 --episodes 0 --tube-states 2 --tube-scale 0.5"
+    dagger.main([*options.split(), "--dev-samples", "1", "--out", str(tmp_path)])
     entry = json.loads((tmp_path / "history.json").read_text())[1]
     assert entry["flown_training_seeds_x_percent"] == {} and entry["wall_s"]["fly"] < 1.0
     assert entry["states"]["picked"] == 2 and entry["states"]["solved"] >= 1
