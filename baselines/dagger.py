@@ -467,17 +467,12 @@ def main(argv: list[str] | None = None) -> None:
     for round_index in range(args.first_round, args.first_round + args.rounds):
         tick = time.perf_counter()
         flown, picked = None, []
+        time_limit = args.time_fraction * solution.time_of_flight
         if args.episodes:
             flown = fly(path, env_id, kinds, args.episodes, round_index)
-            picked = visited_states(
-                flown,
-                args.states,
-                args.time_fraction * solution.time_of_flight,
-                scenario.units,
-                get_presets(name).evaluation_action_interval_s,
-            )
+            interval_s = get_presets(name).evaluation_action_interval_s
+            picked = visited_states(flown, args.states, time_limit, scenario.units, interval_s)
         picked += preset_starts(solution.initial_state, name, args.start_states, rng)
-        time_limit = args.time_fraction * solution.time_of_flight
         picked += tube_states(t, z, time_limit, name, args.tube_scale, args.tube_states, rng)
         fly_wall = time.perf_counter() - tick
         tick = time.perf_counter()

@@ -33,9 +33,8 @@ clipped to the action box on the way to the environment (the stored action and i
 log-probability stay unclipped, as in SB3). ``--initial-conditions IC`` draws every episode's
 start from the case's IC preset, as the paper's RL does. ``--init`` (a BC network's SIREN layers,
 say) makes the lanes integrate that architecture, and ``--clock`` a clock network, as in
-``ppo_sb3.py``. ``--control-mode zoh`` (and
-``--action-interval-s``) hold the sampled actions over each step instead, as in
-``ppo_sb3.py``.
+``ppo_sb3.py``. ``--control-mode zoh`` (and ``--action-interval-s``) hold the sampled actions over
+each step instead, as in ``ppo_sb3.py``.
 
 Writes ``gcnet.npz`` with its model card ``card.json`` (method "ppo"), ``curve.json`` (the format
 of ``baselines/ppo_sb3.py``'s, for ``baselines/learning_curves.py``) and, with
