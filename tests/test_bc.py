@@ -158,8 +158,11 @@ def test_input_noise_moves_a_fraction_of_the_rows_within_the_orbit_determination
     from spacegc_envs.scenarios import PSYCHE
 
     recipe = bc.load_recipe("psyche")
+    # The committed Psyche recipe trains on the OD preset's law; without the key, no noise.
+    law = {"position_m": 25.0, "velocity_m_s": 1.0, "fraction": 0.5}
+    assert recipe["training"].pop("input_noise") == law
     assert bc.input_noise(recipe, 7, np.ones(7)) is None
-    recipe["training"]["input_noise"] = {"position_m": 25.0, "velocity_m_s": 1.0, "fraction": 0.5}
+    recipe["training"]["input_noise"] = law
     std = np.array([0.2, 0.1, 0.01, 0.2, 0.1, 0.03, 0.01])
     half_width = bc.input_noise(recipe, 7, std).numpy()
     units = PSYCHE.units
