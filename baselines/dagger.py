@@ -250,6 +250,15 @@ def visited_states(
     return picked
 
 
+def state_half_width(position_m: float, velocity_m_s: float, units, n: int) -> np.ndarray:
+    """Per-component half-widths (n,) of a box of +-position_m and +-velocity_m_s about a state,
+    non-dimensional; the mass components (if any) 0."""
+    half_width = np.zeros(n)
+    half_width[:3] = position_m / units.length_m
+    half_width[3:6] = velocity_m_s / units.velocity_m_s
+    return half_width
+
+
 def preset_starts(nominal: np.ndarray, scenario: str, count: int, rng) -> list:
     """(kind, seed, state, 0) of ``count`` starts drawn as the IC preset draws them: uniform errors
     per component of position, velocity (and mass for the landings) about the nominal start,
@@ -258,13 +267,8 @@ def preset_starts(nominal: np.ndarray, scenario: str, count: int, rng) -> list:
     preset = get_preset(scenario, "IC")
     units = get_scenario(scenario).units
     n = len(nominal)
-    half_width = np.concatenate(
-        [
-            np.full(3, preset.position_error_m / units.length_m),
-            np.full(3, preset.velocity_error_m_s / units.velocity_m_s),
-            np.full(n - 6, preset.mass_error_fraction * nominal[6:]),
-        ]
-    )
+    half_width = state_half_width(preset.position_error_m, preset.velocity_error_m_s, units, n)
+    half_width[6:] = preset.mass_error_fraction * nominal[6:]
     return [
         ("IC start", -1, nominal + rng.uniform(-1.0, 1.0, n) * half_width, 0.0)
         for _ in range(count)
@@ -287,9 +291,9 @@ def tube_states(
     preset = get_preset(scenario, "OD")
     units = get_scenario(scenario).units
     n = z.shape[1] // 2
-    half_width = np.zeros(n)
-    half_width[:3] = scale * preset.position_error_m / units.length_m
-    half_width[3:6] = scale * preset.velocity_error_m_s / units.velocity_m_s
+    half_width = state_half_width(
+        scale * preset.position_error_m, scale * preset.velocity_error_m_s, units, n
+    )
     usable = np.flatnonzero(times < time_limit)
     picked = []
     for k in rng.choice(usable, size=count):

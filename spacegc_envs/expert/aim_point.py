@@ -59,13 +59,17 @@ def aim_inside_sphere(solution: Solution, fraction: float, min_step: float = 1e-
     tf = solution.time_of_flight
     _, relative = sphere_crossing(solution)
     direction = relative[:3] / np.linalg.norm(relative[:3])
+
+    def offset(f: float) -> np.ndarray:  # position f c_r along the entry direction, co-moving
+        return np.concatenate([f * radius * direction, np.zeros(3)])
+
     target = problem.target_state(tf)
     shooter = Shooter(problem, final_target=target)
     guess = solution.initial_costates / shooter.scale
     done, step, result = 0.0, 0.25, None
     while done < fraction:
         trial = min(fraction, done + step)
-        shooter.final_target = target + np.concatenate([trial * radius * direction, np.zeros(3)])
+        shooter.final_target = target + offset(trial)
         attempt = shooter.solve(guess, solution.epsilon, tf=tf, tol=1e-9, maxfev=80)
         if attempt.success:
             done, result, guess = trial, attempt, attempt.costates0 / shooter.scale
@@ -74,7 +78,6 @@ def aim_inside_sphere(solution: Solution, fraction: float, min_step: float = 1e-
             step /= 2.0
             if step < min_step:
                 raise RuntimeError(f"continuation to the aim point stalled at {done:g} c_r")
-    offset = np.concatenate([fraction * radius * direction, np.zeros(3)])
     aimed = from_shooting(
         problem,
         result,
@@ -82,5 +85,5 @@ def aim_inside_sphere(solution: Solution, fraction: float, min_step: float = 1e-
         method=f"{solution.method}, then continuation in the target offset to {fraction:g} c_r",
         notes="final target: the target's state at tf plus target_offset (co-moving)",
     )
-    aimed.target_offset = offset
+    aimed.target_offset = offset(fraction)
     return aimed
