@@ -19,7 +19,9 @@ a dataset made by ``spacegc-envs generate``, otherwise one is generated with the
 into ``OUT/bgoe_data`` (replaced on a re-run, reusable with ``--data``). The bundles are made about
 the scenario's stored nominal extremal, or, with ``data.aim_point_fraction`` f (Earth-Mars), about
 the extremal that stops f c_r inside the event sphere (``spacegc_envs.expert.aim_point``: it
-crosses the sphere slower than the nominal, leaving the network a margin under c_v).
+crosses the sphere slower than the nominal, leaving the network a margin under c_v), and with
+``data.thrust_fraction`` f (the mass cases) about the extremal planned for f times the maximum
+thrust (``spacegc_envs.expert.thrust_margin``: the network keeps thrust in reserve for outages).
 The network is the paper's BC G&CNET (3 x 32 sine hidden layers, tanh output, the environments'
 action meaning). Its inputs are standardised with the training data's per-component mean and
 standard deviation, and that affine map is folded into the first layer's weights and biases when
@@ -60,6 +62,7 @@ import spacegc_envs  # noqa: F401  (registration)
 from spacegc_envs.expert.aim_point import aim_inside_sphere
 from spacegc_envs.expert.bgoe import Bundle, generate, read_manifest, torch_dataset
 from spacegc_envs.expert.solutions import Solution, load_solution
+from spacegc_envs.expert.thrust_margin import with_thrust_margin
 from spacegc_envs.gcnet import GCNet, save_gcnet
 from spacegc_envs.scenarios import ENV_IDS, get_scenario, resolve_scenario_name
 
@@ -140,6 +143,15 @@ def load_recipe(source: str | Path) -> dict:
             raise ValueError(
                 f"{path}: data.aim_point_fraction is for a moving target's fixed-time "
                 f"rendezvous (Earth-Mars), not {scenario.name!r}"
+            )
+    margin = data.get("thrust_fraction")
+    if margin is not None:
+        if not (isinstance(margin, float) and 0.0 < margin <= 1.0):
+            raise ValueError(f"{path}: data.thrust_fraction must lie in (0, 1], got {margin!r}")
+        if get_scenario(recipe["scenario"]).objective != "mass":
+            raise ValueError(
+                f"{path}: data.thrust_fraction is for the mass-optimal cases (a throttle to "
+                f"hold in reserve), not the time-optimal {recipe['scenario']!r}"
             )
     data["bundles"] = [asdict(b) for b in bundles]
     for where, key in ((data, "seed"), (training, "seed")):
@@ -647,12 +659,16 @@ def data_summary(directory: Path) -> dict:
 
 # -------------------------------------------------------------------------------------- main
 def recipe_solution(recipe: dict) -> Solution:
-    """The extremal the recipe's BGOE bundles are made about: the scenario's nominal, or with
+    """The extremal the recipe's BGOE bundles are made about: the scenario's nominal; with
     ``data.aim_point_fraction`` f the one that stops f c_r inside the event sphere
-    (:func:`spacegc_envs.expert.aim_point.aim_inside_sphere`)."""
+    (:func:`spacegc_envs.expert.aim_point.aim_inside_sphere`); with ``data.thrust_fraction`` f
+    the one planned for f T_max (:func:`spacegc_envs.expert.thrust_margin.with_thrust_margin`)."""
     solution = load_solution(recipe["scenario"])
     fraction = recipe["data"].get("aim_point_fraction")
-    return solution if fraction is None else aim_inside_sphere(solution, fraction)
+    if fraction is not None:
+        solution = aim_inside_sphere(solution, fraction)
+    margin = recipe["data"].get("thrust_fraction")
+    return solution if margin is None else with_thrust_margin(solution, margin)
 
 
 def generate_recipe_data(recipe: dict, directory: Path) -> Path:

@@ -307,3 +307,25 @@ def test_an_aim_point_the_recipe_cannot_have_is_refused(bc, tmp_path, scenario, 
     path.write_text(json.dumps(recipe))
     with pytest.raises(ValueError, match="aim_point_fraction"):
         bc.load_recipe(path)
+
+
+def test_a_thrust_margin_recipe_makes_its_bundles_about_the_weaker_engine(bc, tmp_path):
+    recipe = json.loads((ROOT / "baselines" / "bc_recipes" / "psyche.json").read_text())
+    assert bc.recipe_solution(bc.load_recipe("psyche")).thrust_fraction == 1.0
+    recipe["data"]["thrust_fraction"] = 0.9
+    path = tmp_path / "margin.json"
+    path.write_text(json.dumps(recipe))
+    solution = bc.recipe_solution(bc.load_recipe(path))
+    assert solution.thrust_fraction == 0.9 and solution.label.endswith("0.9 T_max")
+
+
+@pytest.mark.parametrize(
+    ("scenario", "fraction"), [("psyche", 1.2), ("psyche", 0), ("gtoc11", 0.9)]
+)
+def test_a_thrust_margin_the_recipe_cannot_have_is_refused(bc, tmp_path, scenario, fraction):
+    recipe = json.loads((ROOT / "baselines" / "bc_recipes" / f"{scenario}.json").read_text())
+    recipe["data"]["thrust_fraction"] = fraction
+    path = tmp_path / "margin.json"
+    path.write_text(json.dumps(recipe))
+    with pytest.raises(ValueError, match="thrust_fraction"):
+        bc.load_recipe(path)

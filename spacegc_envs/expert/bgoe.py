@@ -696,6 +696,7 @@ def generate(
         "box_scale": generator.box_scale,
         "nominal_time_of_flight": generator.solution.time_of_flight,
         "nominal": generator.solution.label,
+        "thrust_fraction": generator.solution.thrust_fraction,
         "seed": seed,
         "bundles": bundle_reports,
         "chunks": chunks,

@@ -11,7 +11,9 @@ in the listed ``units`` (mu = 1; mass unit = m0) unless the key names an SI unit
   ``initial_costates`` (same order, cost multiplier 1), ``final_state``, ``final_costates``;
 * ``final_mass_fraction``, ``hamiltonian`` (constant along the extremal), ``residual``
   (max-norm of the boundary conditions), ``homotopy`` ([[eps, m_f/m0], ...]),
-  ``method`` (how it was found), ``notes`` and, optionally, ``surface_check``;
+  ``method`` (how it was found), ``notes`` and, optionally, ``surface_check``,
+  ``target_offset`` (an aim point, :mod:`~spacegc_envs.expert.aim_point`) and
+  ``thrust_fraction`` (a thrust margin, :mod:`~spacegc_envs.expert.thrust_margin`);
 * ``trajectory``: ``t`` (101 times) and ``z`` (101 x 2n states and costates), for plots only.
 
 Everything else (the control, the dense trajectory) follows from ``initial_costates`` by
@@ -20,6 +22,7 @@ Everything else (the control, the dense trajectory) follows from ``initial_costa
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -73,10 +76,18 @@ class Solution:
     # A fixed-time extremal that ends off the target: its final position and velocity are the
     # target's state at tf plus this (6,) offset (spacegc_envs.expert.aim_point); None: on it.
     target_offset: np.ndarray | None = None
+    # The fraction of the scenario's maximum thrust the extremal is optimal for: below 1, it is
+    # planned with a thrust margin (spacegc_envs.expert.thrust_margin); 1: the scenario's engine.
+    thrust_fraction: float = 1.0
 
     @property
     def problem(self) -> Problem:
-        return Problem.of(self.scenario)
+        scenario = get_scenario(self.scenario)
+        if self.thrust_fraction != 1.0:
+            scenario = dataclasses.replace(
+                scenario, thrust_newton=scenario.thrust_newton * self.thrust_fraction
+            )
+        return Problem.of(scenario)
 
     def final_target(self) -> np.ndarray:
         """The position and velocity (6,) the extremal ends at: the target's state at tf, plus
@@ -94,8 +105,7 @@ class Solution:
 
     def to_json(self) -> dict[str, Any]:
         scenario: Scenario = get_scenario(self.scenario)
-        problem = Problem.of(scenario)
-        c = problem.constants
+        c = self.problem.constants
         data = {
             **_record_header(FORMAT, VERSION, scenario, self.label),
             "constants": {
@@ -122,6 +132,8 @@ class Solution:
             data["surface_check"] = self.surface_check
         if self.target_offset is not None:
             data["target_offset"] = self.target_offset.tolist()
+        if self.thrust_fraction != 1.0:
+            data["thrust_fraction"] = self.thrust_fraction
         if self.trajectory_t is not None:
             data["trajectory"] = {
                 "t": self.trajectory_t.tolist(),
@@ -199,6 +211,7 @@ def load_solution(path_or_scenario: str | Path) -> Solution:
             target_offset=(
                 None if data.get("target_offset") is None else np.array(data["target_offset"])
             ),
+            thrust_fraction=float(data.get("thrust_fraction", 1.0)),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise SolutionFileError(f"{path}: missing or malformed field ({exc})") from exc
@@ -241,6 +254,7 @@ def from_shooting(
     shot from ``initial_state`` (default: the scenario's start)."""
     n = problem.n
     start = problem.x0 if initial_state is None else np.asarray(initial_state, dtype=float)
+    engine = get_scenario(problem.scenario.name).thrust_newton
     sol = Solution(
         scenario=problem.scenario.name,
         label=label,
@@ -255,6 +269,7 @@ def from_shooting(
         homotopy=list(result.history),
         method=method,
         notes=notes,
+        thrust_fraction=problem.scenario.thrust_newton / engine,
     )
     t, z = propagate_solution(sol)
     sol.trajectory_t, sol.trajectory_z = t, z

@@ -1,0 +1,76 @@
+"""A thrust margin: the extremal of the same landing or transfer planned for a weaker engine.
+
+The mass-optimal solutions brake at full thrust until the end: a network that clones them has no
+thrust in reserve, and every outage of the engine (the ZOH preset's missed thrust: on Psyche,
+outages of 1 min at a chance of 1/15 per 15 s step, against 8 min of braking) is braking that it
+cannot make up. Psyche's BC network misses c_v under missed thrust in most episodes (test split:
+median 42 m/s at the event against c_v = 25 m/s), because of this.
+
+:func:`with_thrust_margin` returns the extremal of the same problem (same start, time of
+flight, target and smoothing) with the maximum thrust scaled by ``fraction``. Its examples label
+"full throttle" where the plan burns at ``fraction`` T_max, so a network cloned from them, flown
+with the real engine, brakes harder than its plan, finds itself ahead of it and coasts: its burns
+follow the plan's switching surface with a duty cycle near ``fraction``, and after an outage it
+has 1 / ``fraction`` - 1 of the planned thrust in hand to catch up. The price is propellant: on
+Psyche, m_f/m0 0.943090 at 0.9 T_max and 0.941775 at 0.8 against 0.944064 (the planned flight's
+figures; docs/benchmarks.md has the flown ones). The margin travels with the solution
+(:attr:`Solution.thrust_fraction`) to the BGOE generator and to every solver that re-solves
+towards it (``baselines/dagger.py``).
+"""
+
+from __future__ import annotations
+
+import math
+
+from spacegc_envs.expert.shooting import Shooter
+from spacegc_envs.expert.solutions import Solution, from_shooting
+
+
+def with_thrust_margin(
+    solution: Solution, fraction: float, step: float = 0.05, min_step: float = 1e-3
+) -> Solution:
+    """The extremal of ``solution``'s problem with the maximum thrust times ``fraction`` (in
+    (0, 1]), at the same time of flight and smoothing, by continuation in the thrust from
+    ``solution``'s costates (each shooting solve starts from the last; the step halves where
+    one fails). ``fraction`` 1 returns ``solution`` itself."""
+    if not (isinstance(fraction, float | int) and math.isfinite(fraction) and 0 < fraction <= 1):
+        raise ValueError(f"fraction must lie in (0, 1] of the maximum thrust, got {fraction!r}")
+    if solution.problem.time_optimal:
+        raise ValueError(
+            f"a thrust margin is for the mass-optimal cases, whose throttle varies; "
+            f"{solution.scenario!r} is time-optimal (always full thrust)"
+        )
+    if solution.thrust_fraction != 1.0:
+        raise ValueError(
+            f"{solution.label!r} is already planned at {solution.thrust_fraction:g} of the thrust"
+        )
+    if fraction == 1:
+        return solution
+    target = solution.final_target()
+    guess, done, result = solution.initial_costates, 1.0, None
+    while done > fraction:
+        trial = max(fraction, done - step)
+        planned = Solution(**{**solution.__dict__, "thrust_fraction": trial})
+        shooter = Shooter(
+            planned.problem, initial_state=solution.initial_state, final_target=target
+        )
+        attempt = shooter.solve(
+            guess / shooter.scale, solution.epsilon, tf=solution.time_of_flight, tol=1e-9
+        )
+        if attempt.success:
+            done, guess, result = trial, attempt.costates0, attempt
+        else:
+            step /= 2.0
+            if step < min_step:
+                raise RuntimeError(f"continuation in the thrust stalled at {done:g} T_max")
+    margin = from_shooting(
+        planned.problem,
+        result,
+        label=f"{solution.label}, planned at {fraction:g} T_max".strip(", "),
+        method=f"{solution.method}, then continuation in the thrust to {fraction:g} T_max",
+        notes=f"a thrust margin: optimal for {fraction:g} of the scenario's maximum thrust",
+        initial_state=solution.initial_state,
+    )
+    margin.target_offset = solution.target_offset
+    margin.thrust_fraction = float(fraction)
+    return margin
