@@ -35,7 +35,9 @@ def test_every_case_has_a_recipe_that_loads(bc, scenario):
     assert recipe["data"]["bundles"] and all(b["count"] >= 1 for b in recipe["data"]["bundles"])
     net = bc.network_of(recipe)
     assert (net.n_inputs, net.n_outputs) == ((6, 3) if scenario == "gtoc11" else (7, 4))
-    assert net.hidden_sizes == (32, 32, 32) and net.hidden_activation == "sine"
+    # The paper's 3 x 32 SIREN; 67P's recipe is 3 x 64, which landed closest (its recipe's notes).
+    width = 64 if scenario == "67p" else 32
+    assert net.hidden_sizes == (width,) * 3 and net.hidden_activation == "sine"
     # Seeds are training seeds (below the protocol's splits).
     from spacegc_envs.evaluation.protocol import TRAINING_SEED_LIMIT
 
