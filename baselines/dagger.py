@@ -52,7 +52,8 @@ Scenarios whose target is fixed in their frame (GTOC11 in its rotating frame, Ps
 re-solved with a free final time from each state; Earth-Mars (Mars moves, the time of flight T is
 fixed) with the fixed time T - t from a state at elapsed time t, to Mars' state at T (or, for a
 network of a recipe with ``data.aim_point_fraction``, to that recipe's aim point co-moving with
-Mars: ``--recipe``).
+Mars: ``--recipe``). With a recipe's ``data.thrust_fraction`` the re-solves are the weaker
+engine's problem, as its bundles were.
 A clock network (``time_input``, fixed-time cases only) is relabelled with its clock: each label
 carries the time flown at it (t plus its time along the arc), and the BGOE examples theirs
 (``bc.with_clock``).
@@ -434,7 +435,7 @@ def main(argv: list[str] | None = None) -> None:
     samples_seen = start_samples
     print(f"{name}: {len(original)} original examples from {data}", flush=True)
 
-    solution = bc.recipe_solution(recipe)  # the nominal, or the recipe's aim point
+    solution = bc.recipe_solution(recipe)  # the nominal, the recipe's aim point or thrust margin
     problem = solution.problem
     n = problem.n
     if fixed_time:

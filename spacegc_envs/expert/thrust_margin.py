@@ -4,18 +4,23 @@ The mass-optimal solutions brake at full thrust until the end: a network that cl
 thrust in reserve, and every outage of the engine (the ZOH preset's missed thrust: on Psyche,
 outages of 1 min at a chance of 1/15 per 15 s step, against 8 min of braking) is braking that it
 cannot make up. Psyche's BC network misses c_v under missed thrust in most episodes (test split:
-median 42 m/s at the event against c_v = 25 m/s), because of this.
+median 42 m/s at the event against c_v = 25 m/s).
 
 :func:`with_thrust_margin` returns the extremal of the same problem (same start, time of
 flight, target and smoothing) with the maximum thrust scaled by ``fraction``. Its examples label
 "full throttle" where the plan burns at ``fraction`` T_max, so a network cloned from them, flown
-with the real engine, brakes harder than its plan, finds itself ahead of it and coasts: its burns
-follow the plan's switching surface with a duty cycle near ``fraction``, and after an outage it
-has 1 / ``fraction`` - 1 of the planned thrust in hand to catch up. The price is propellant: on
-Psyche, m_f/m0 0.943090 at 0.9 T_max and 0.941775 at 0.8 against 0.944064 (the planned flight's
-figures; docs/benchmarks.md has the flown ones). The margin travels with the solution
+with the real engine, brakes harder than its plan; the hope is that it then finds itself ahead
+of the plan and coasts, following the plan's switching surface with thrust in hand for outages.
+The price is propellant: on Psyche, m_f/m0 0.943090 at 0.9 T_max and 0.941775 at 0.8 against
+0.944064 (planned). Measured on Psyche's BC (docs/benchmarks.md, session 17) it does not pay:
+at 0.8 the over-braked flight comes to rest kilometres above the target, in states no example
+covers, and flies off; at 0.95 it converges nominally with 10.7 m/s at the event (against
+19.4 m/s) but the dev split's missed-thrust episodes converge no more often. It is kept, tested,
+as a recipe option (``data.thrust_fraction`` in ``baselines/bc.py``): relabelling in closed loop
+(``baselines/dagger.py --recipe``, which re-solves towards the margin's problem) is what would
+teach the over-braked states. The margin travels with the solution
 (:attr:`Solution.thrust_fraction`) to the BGOE generator and to every solver that re-solves
-towards it (``baselines/dagger.py``).
+towards it.
 """
 
 from __future__ import annotations
