@@ -1,4 +1,5 @@
-"""spacegc_envs.policies: every shipped network loads, matches its card and converges nominally."""
+"""spacegc_envs.policies: every shipped network loads, matches its card and flies its nominal case
+as the card says (converged, but for the one named in NOT_CONVERGED)."""
 
 from __future__ import annotations
 
@@ -65,6 +66,12 @@ def test_card_describes_its_file(method, scenario):
     assert policies.load(method, scenario).parameters[0] == policy.parameters[0]
 
 
+# The shipped network that does not converge on its nominal case, as the paper's BC network
+# did not either: no 67P BC recipe measured here lands within c_r = 5 m (its card, the recipe's
+# notes and the README say so). Every other shipped network converges.
+NOT_CONVERGED = {("bc", "67p")}
+
+
 @pytest.mark.parametrize("method, scenario", SHIPPED)
 def test_nominal_flown_inside_the_dynamics_converges_as_its_card_says(method, scenario):
     policy = policies.load(method, scenario)
@@ -82,10 +89,13 @@ def test_nominal_flown_inside_the_dynamics_converges_as_its_card_says(method, sc
     env.close()
     s = get_scenario(scenario)
     assert info["outcome"] == "target_event"
-    assert info["position_error_m"] <= s.convergence_position_m * (1 + SPHERE_EVENT_SLACK)
-    assert info["velocity_error_m_s"] <= s.convergence_velocity_m_s
+    converges = (method, scenario) not in NOT_CONVERGED
+    assert converges == (
+        info["position_error_m"] <= s.convergence_position_m * (1 + SPHERE_EVENT_SLACK)
+        and info["velocity_error_m_s"] <= s.convergence_velocity_m_s
+    )
     nominal = policy.card["nominal"]
-    assert nominal["converged"] is True
+    assert nominal["converged"] is converges
     for key in ("time_of_flight_s", "position_error_m", "velocity_error_m_s"):
         assert info[key] == pytest.approx(nominal[key], rel=1e-6), key
     assert info["final_mass_fraction"] == pytest.approx(nominal["final_mass_fraction"], rel=1e-9)

@@ -7,10 +7,11 @@ seen, wall time, machine) and what it measured (the nominal case flown with the 
 dynamics, integrated mode), with the npz file's sha256.
 
     >>> from spacegc_envs.policies import available, load
-    >>> available()                                   # doctest: +SKIP
-    [('bc', 'psyche')]
-    >>> policy = load("bc", "SpaceGC/Psyche-v0")      # doctest: +SKIP
-    >>> policy.network, policy.parameters.shape, policy.card["nominal"]["outcome"]  # doctest: +SKIP
+    >>> ("bc", "psyche") in available() and ("ppo", "67p") in available()
+    True
+    >>> policy = load("bc", "SpaceGC/Psyche-v0")
+    >>> policy.parameters.shape, policy.card["nominal"]["outcome"]
+    ((2500,), 'target_event')
 
 ``gymnasium.make(id, control_mode="integrated", network="bc")`` flies the shipped network.
 """
