@@ -146,7 +146,8 @@ def load_recipe(source: str | Path) -> dict:
             )
     margin = data.get("thrust_fraction")
     if margin is not None:
-        if not (isinstance(margin, float) and 0.0 < margin <= 1.0):
+        number = isinstance(margin, int | float) and not isinstance(margin, bool)
+        if not (number and 0.0 < margin <= 1.0):
             raise ValueError(f"{path}: data.thrust_fraction must lie in (0, 1], got {margin!r}")
         if get_scenario(recipe["scenario"]).objective != "mass":
             raise ValueError(
@@ -668,7 +669,7 @@ def recipe_solution(recipe: dict) -> Solution:
     if fraction is not None:
         solution = aim_inside_sphere(solution, fraction)
     margin = recipe["data"].get("thrust_fraction")
-    return solution if margin is None else with_thrust_margin(solution, margin)
+    return solution if margin is None else with_thrust_margin(solution, float(margin))
 
 
 def generate_recipe_data(recipe: dict, directory: Path) -> Path:

@@ -301,13 +301,22 @@ def test_the_earth_mars_aim_recipe_is_the_clock_recipe_aimed_inside_the_sphere(b
     assert np.linalg.norm(offset[:3]) == pytest.approx(0.6 * radius) and not offset[3:].any()
 
 
-@pytest.mark.parametrize(("scenario", "fraction"), [("earth_mars", 1.5), ("psyche", 0.5)])
-def test_an_aim_point_the_recipe_cannot_have_is_refused(bc, tmp_path, scenario, fraction):
+@pytest.mark.parametrize(
+    ("key", "scenario", "value"),
+    [
+        ("aim_point_fraction", "earth_mars", 1.5),
+        ("aim_point_fraction", "psyche", 0.5),  # a fixed target: no sphere to aim inside
+        ("thrust_fraction", "psyche", 1.2),
+        ("thrust_fraction", "psyche", 0),
+        ("thrust_fraction", "gtoc11", 0.9),  # time-optimal: always full thrust
+    ],
+)
+def test_a_data_option_the_recipe_cannot_have_is_refused(bc, tmp_path, key, scenario, value):
     recipe = json.loads((ROOT / "baselines" / "bc_recipes" / f"{scenario}.json").read_text())
-    recipe["data"]["aim_point_fraction"] = fraction
-    path = tmp_path / "aim.json"
+    recipe["data"][key] = value
+    path = tmp_path / "recipe.json"
     path.write_text(json.dumps(recipe))
-    with pytest.raises(ValueError, match="aim_point_fraction"):
+    with pytest.raises(ValueError, match=key):
         bc.load_recipe(path)
 
 
@@ -319,15 +328,3 @@ def test_a_thrust_margin_recipe_makes_its_bundles_about_the_weaker_engine(bc, tm
     path.write_text(json.dumps(recipe))
     solution = bc.recipe_solution(bc.load_recipe(path))
     assert solution.thrust_fraction == 0.9 and solution.label.endswith("0.9 T_max")
-
-
-@pytest.mark.parametrize(
-    ("scenario", "fraction"), [("psyche", 1.2), ("psyche", 0), ("gtoc11", 0.9)]
-)
-def test_a_thrust_margin_the_recipe_cannot_have_is_refused(bc, tmp_path, scenario, fraction):
-    recipe = json.loads((ROOT / "baselines" / "bc_recipes" / f"{scenario}.json").read_text())
-    recipe["data"]["thrust_fraction"] = fraction
-    path = tmp_path / "margin.json"
-    path.write_text(json.dumps(recipe))
-    with pytest.raises(ValueError, match="thrust_fraction"):
-        bc.load_recipe(path)
