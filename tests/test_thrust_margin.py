@@ -8,11 +8,13 @@ BGOE generator's nominal (the dataset is made with the weaker engine and says so
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
-from spacegc_envs.expert.bgoe import Bundle, generate, load_arrays
-from spacegc_envs.expert.solutions import load_solution, propagate_solution
+from spacegc_envs.expert.bgoe import Bundle, Generator, generate, load_arrays
+from spacegc_envs.expert.solutions import SolutionFileError, load_solution, propagate_solution
 from spacegc_envs.expert.thrust_margin import with_thrust_margin
 
 FRACTION = 0.9
@@ -66,6 +68,16 @@ def test_the_thrust_fraction_travels_with_the_solution_file(margin, tmp_path):
     assert loaded.thrust_fraction == FRACTION
     assert loaded.problem.constants == margin.problem.constants
     assert load_solution("psyche").thrust_fraction == 1.0
+    record = json.loads((tmp_path / "margin.json").read_text())
+    for bad in (0.0, 1.5, float("nan")):
+        (tmp_path / "bad.json").write_text(json.dumps({**record, "thrust_fraction": bad}))
+        with pytest.raises(SolutionFileError, match="thrust_fraction"):
+            load_solution(tmp_path / "bad.json")
+
+
+def test_a_generator_keeps_to_its_engine(margin):
+    with pytest.raises(ValueError, match="T_max"):
+        Generator(margin, batch_size=4).about(load_solution("psyche"))
 
 
 def test_the_bgoe_dataset_about_the_margin_is_made_with_the_weaker_engine(margin, tmp_path):

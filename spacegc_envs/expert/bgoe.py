@@ -283,6 +283,11 @@ class Generator:
                 f"a {self.solution.scenario} generator cannot generate about a "
                 f"{solution.scenario} solution"
             )
+        if solution.thrust_fraction != self.solution.thrust_fraction:
+            raise ValueError(
+                f"a generator at {self.solution.thrust_fraction:g} T_max cannot generate about "
+                f"an extremal planned at {solution.thrust_fraction:g} T_max"
+            )
         other = copy.copy(self)
         other.solution = solution
         return other

@@ -191,7 +191,7 @@ def load_solution(path_or_scenario: str | Path) -> Solution:
     data = _read_record(path, FORMAT, VERSION)
     try:
         trajectory = data.get("trajectory")
-        return Solution(
+        solution = Solution(
             scenario=data["scenario"],
             label=data["label"],
             epsilon=float(data["epsilon"]),
@@ -215,6 +215,11 @@ def load_solution(path_or_scenario: str | Path) -> Solution:
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise SolutionFileError(f"{path}: missing or malformed field ({exc})") from exc
+    if not 0.0 < solution.thrust_fraction <= 1.0:
+        raise SolutionFileError(
+            f"{path}: thrust_fraction must lie in (0, 1], got {solution.thrust_fraction!r}"
+        )
+    return solution
 
 
 def propagate_solution(
