@@ -130,7 +130,7 @@ def test_tolerance_protocol_compares_the_protocol_episodes(capsys):
 def test_surface_screening_compares_the_protocol_landings(capsys):
     bench = load_benchmark("surface_screening.py")
     arguments = ["--envs", "67p", "--samples", "2", "--split", "dev", "--repeats", "1"]
-    bench.main([*arguments, "--lanes", "2", "--vector-steps", "3"])
+    bench.main([*arguments, "--policy", "ppo", "--lanes", "2", "--vector-steps", "3"])
     out = capsys.readouterr().out
     assert "policy ppo" in out, out
     assert "make_vec(2), zero-order hold, ppo network: screened" in out, out
