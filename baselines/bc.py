@@ -21,7 +21,8 @@ the scenario's stored nominal extremal, or, with ``data.aim_point_fraction`` f (
 the extremal that stops f c_r inside the event sphere (``spacegc_envs.expert.aim_point``: it
 crosses the sphere slower than the nominal, leaving the network a margin under c_v), and with
 ``data.thrust_fraction`` f (the mass cases) about the extremal planned for f times the maximum
-thrust (``spacegc_envs.expert.thrust_margin``: the network keeps thrust in reserve for outages).
+thrust (``spacegc_envs.expert.thrust_margin``: planned with thrust in reserve for outages; on
+Psyche it did not pay, docs/benchmarks.md, session 17).
 The network is the paper's BC G&CNET (3 x 32 sine hidden layers, tanh output, the environments'
 action meaning). Its inputs are standardised with the training data's per-component mean and
 standard deviation, and that affine map is folded into the first layer's weights and biases when
