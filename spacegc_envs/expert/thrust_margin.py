@@ -25,6 +25,7 @@ towards it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from spacegc_envs.expert.shooting import Shooter
@@ -55,7 +56,7 @@ def with_thrust_margin(
     guess, done, result = solution.initial_costates, 1.0, None
     while done > fraction:
         trial = max(fraction, done - step)
-        planned = Solution(**{**solution.__dict__, "thrust_fraction": trial})
+        planned = dataclasses.replace(solution, thrust_fraction=trial)
         shooter = Shooter(
             planned.problem, initial_state=solution.initial_state, final_target=target
         )
