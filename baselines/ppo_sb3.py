@@ -583,6 +583,16 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
         "errors and 19 of 20 to 0.02 m/s; the protocol always flies the preset's own)",
     )
     parser.add_argument(
+        "--ic-error-scale",
+        type=float,
+        default=1.0,
+        metavar="F",
+        help="with --initial-conditions IC: train from the IC preset's box times F (position, "
+        "velocity and mass errors; a curriculum: 67P's shipped network lands a median 2.6 / 3.5 "
+        "/ 5.7 / 12.1 m off at F = 0.1 / 0.25 / 0.5 / 1, c_r 5 m; the protocol always flies the "
+        "preset's own)",
+    )
+    parser.add_argument(
         "--log-std-init", type=float, default=math.log(0.1), help="initial log std (paper: ln 0.1)"
     )
     parser.add_argument("--lr", type=float, default=3e-4, help="learning rate (paper: 3e-4)")
@@ -656,17 +666,26 @@ def uncertainty_wrappers(args) -> list:
             f"{presets.evaluation_action_interval_s:g} s (dt_ZOH), not of {interval_s:g} s; give "
             f"--action-interval-s {presets.evaluation_action_interval_s:g}"
         )
-    if not (math.isfinite(args.od_error_scale) and args.od_error_scale > 0):
-        raise SystemExit(f"--od-error-scale must be a positive number, got {args.od_error_scale}")
-    if args.od_error_scale != 1.0 and "OD" not in kinds:
-        raise SystemExit("--od-error-scale scales the OD preset: give --training-errors OD too")
     chosen = {kind: presets.of_kind(kind) for kind in UNCERTAINTY_KINDS if kind in kinds}
-    if "OD" in chosen:
-        od = chosen["OD"]
-        chosen["OD"] = dataclasses.replace(
-            od,
-            position_error_m=od.position_error_m * args.od_error_scale,
-            velocity_error_m_s=od.velocity_error_m_s * args.od_error_scale,
+    for kind, option, fields in (
+        (
+            "IC",
+            "--ic-error-scale",
+            ("position_error_m", "velocity_error_m_s", "mass_error_fraction"),
+        ),
+        ("OD", "--od-error-scale", ("position_error_m", "velocity_error_m_s")),
+    ):
+        scale = getattr(args, option.removeprefix("--").replace("-", "_"))
+        if not (math.isfinite(scale) and scale > 0):
+            raise SystemExit(f"{option} must be a positive number, got {scale}")
+        if scale == 1.0:
+            continue
+        if kind not in chosen:
+            given = "--initial-conditions IC" if kind == "IC" else "--training-errors OD"
+            raise SystemExit(f"{option} scales the {kind} preset: give {given} too")
+        preset = chosen[kind]
+        chosen[kind] = dataclasses.replace(
+            preset, **{name: getattr(preset, name) * scale for name in fields}
         )
     return [preset.wrap for preset in chosen.values()]
 

@@ -375,19 +375,48 @@ def test_ppo_training_errors_wrap_the_lanes_or_are_refused_with_the_reason():
     with pytest.raises(SystemExit, match=r"per step of 60 s .* --action-interval-s 60"):
         wrappers("--training-errors", "ZOH")
 
-    # The OD curriculum scales the preset's errors, and only with OD among the kinds.
-    od = ["--control-mode", "zoh", "--training-errors", "OD"]
-    (scaled,) = wrappers(*od, "--od-error-scale", "0.2")
-    (preset,) = wrappers(*od)
-    assert scaled.__self__.velocity_error_m_s == pytest.approx(
-        0.2 * preset.__self__.velocity_error_m_s
-    )
-    assert scaled.__self__.position_error_m == pytest.approx(0.2 * preset.__self__.position_error_m)
-    assert scaled.__self__.period_s == preset.__self__.period_s
-    with pytest.raises(SystemExit, match="give --training-errors OD too"):
-        wrappers("--od-error-scale", "0.5")
-    with pytest.raises(SystemExit, match="positive number, got -1"):
-        wrappers(*od, "--od-error-scale", "-1")
+
+@pytest.mark.parametrize(
+    "kind_argv, option, scaled_fields, kept_fields, missing",
+    [
+        (
+            ["--control-mode", "zoh", "--training-errors", "OD"],
+            "--od-error-scale",
+            ("position_error_m", "velocity_error_m_s"),
+            ("period_s",),
+            "give --training-errors OD too",
+        ),
+        (
+            ["--initial-conditions", "IC"],
+            "--ic-error-scale",
+            ("position_error_m", "velocity_error_m_s", "mass_error_fraction"),
+            (),
+            "give --initial-conditions IC too",
+        ),
+    ],
+)
+def test_ppo_error_scale_curricula_scale_their_preset_and_need_it(
+    kind_argv, option, scaled_fields, kept_fields, missing
+):
+    ppo = load_script(ROOT / "baselines" / "ppo_sb3.py")
+    parser = argparse.ArgumentParser()
+    ppo.add_recipe_arguments(parser)
+    parser.add_argument("--env", default="SpaceGC/67P-v0")
+
+    def wrappers(*argv):
+        return ppo.uncertainty_wrappers(parser.parse_args(list(argv)))
+
+    (scaled,) = wrappers(*kind_argv, option, "0.2")
+    (preset,) = wrappers(*kind_argv)
+    for name in scaled_fields:
+        assert getattr(preset.__self__, name) > 0
+        assert getattr(scaled.__self__, name) == pytest.approx(0.2 * getattr(preset.__self__, name))
+    for name in kept_fields:
+        assert getattr(scaled.__self__, name) == getattr(preset.__self__, name)
+    with pytest.raises(SystemExit, match=missing):
+        wrappers(option, "0.5")
+    with pytest.raises(SystemExit, match=f"{option} must be a positive number, got -1"):
+        wrappers(*kind_argv, option, "-1")
 
 
 def test_a_run_resumed_goes_on_from_where_it_stopped(ppo_quick_run, tmp_path):
