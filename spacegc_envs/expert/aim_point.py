@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 
+from spacegc_envs.expert.continuation import continue_in
 from spacegc_envs.expert.shooting import Shooter
 from spacegc_envs.expert.solutions import Solution, from_shooting, propagate_solution
 from spacegc_envs.scenarios import SphereEvent, get_scenario
@@ -65,19 +66,21 @@ def aim_inside_sphere(solution: Solution, fraction: float, min_step: float = 1e-
 
     target = problem.target_state(tf)
     shooter = Shooter(problem, final_target=target)
-    guess = solution.initial_costates / shooter.scale
-    done, step, result = 0.0, 0.25, None
-    while done < fraction:
-        trial = min(fraction, done + step)
+
+    def solve(trial, guess):
         shooter.final_target = target + offset(trial)
-        attempt = shooter.solve(guess, solution.epsilon, tf=tf, tol=1e-9, maxfev=80)
-        if attempt.success:
-            done, result, guess = trial, attempt, attempt.costates0 / shooter.scale
-            step *= 1.5
-        else:
-            step /= 2.0
-            if step < min_step:
-                raise RuntimeError(f"continuation to the aim point stalled at {done:g} c_r")
+        return shooter.solve(guess / shooter.scale, solution.epsilon, tf=tf, tol=1e-9, maxfev=80)
+
+    _, result = continue_in(
+        solve,
+        solution.initial_costates,
+        0.0,
+        fraction,
+        0.25,
+        min_step,
+        growth=1.5,
+        what="the aim point's offset (c_r)",
+    )
     aimed = from_shooting(
         problem,
         result,

@@ -56,6 +56,7 @@ import heyoka as hy
 import numpy as np
 
 from spacegc_envs.dynamics import STATE_NAMES
+from spacegc_envs.expert.continuation import continue_in
 from spacegc_envs.expert.pontryagin import Problem
 from spacegc_envs.expert.shooting import Shooter
 from spacegc_envs.expert.solutions import Solution, from_shooting, load_solution
@@ -185,25 +186,24 @@ def nominal_at_initial_mass(
     if not (math.isfinite(mass_fraction) and 0.5 <= mass_fraction <= 2):
         raise ValueError(f"mass_fraction must be in [0.5, 2], got {mass_fraction!r}")
     start = solution.initial_state.copy()
-    mass, costates = float(start[6]), solution.initial_costates.copy()
-    target = mass_fraction * float(problem.x0[6])
-    result = None
-    delta = math.copysign(step, target - mass)
-    while abs(target - mass) > 1e-15:
-        trial_mass = target if abs(target - mass) <= abs(delta) else mass + delta
+
+    def solve(trial_mass, costates):
         start[6] = trial_mass
         shooter = Shooter(problem, initial_state=start)
-        trial = shooter.solve(
+        return shooter.solve(
             costates / shooter.scale, solution.epsilon, solution.time_of_flight, tol=1e-9
         )
-        if trial.success:
-            mass, costates, result = trial_mass, trial.costates0, trial
-        else:
-            delta /= 2
-            if abs(delta) < 1e-5:
-                raise RuntimeError(
-                    f"continuation in initial mass stalled at {mass!r} on the way to {target!r}"
-                )
+
+    mass, result = continue_in(
+        solve,
+        solution.initial_costates.copy(),
+        float(start[6]),
+        mass_fraction * float(problem.x0[6]),
+        step,
+        min_step=1e-5,
+        close_enough=1e-15,
+        what="initial mass",
+    )
     if result is None:
         return solution
     start[6] = mass

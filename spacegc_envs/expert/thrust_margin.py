@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from spacegc_envs.expert.continuation import continue_in
 from spacegc_envs.expert.shooting import Shooter
 from spacegc_envs.expert.solutions import Solution, from_shooting
 
@@ -53,22 +54,21 @@ def with_thrust_margin(
     if fraction == 1:
         return solution
     target = solution.final_target()
-    guess, done, result = solution.initial_costates, 1.0, None
-    while done > fraction:
-        trial = max(fraction, done - step)
-        planned = dataclasses.replace(solution, thrust_fraction=trial)
+
+    def solve(trial, guess):
         shooter = Shooter(
-            planned.problem, initial_state=solution.initial_state, final_target=target
+            dataclasses.replace(solution, thrust_fraction=trial).problem,
+            initial_state=solution.initial_state,
+            final_target=target,
         )
-        attempt = shooter.solve(
+        return shooter.solve(
             guess / shooter.scale, solution.epsilon, tf=solution.time_of_flight, tol=1e-9
         )
-        if attempt.success:
-            done, guess, result = trial, attempt.costates0, attempt
-        else:
-            step /= 2.0
-            if step < min_step:
-                raise RuntimeError(f"continuation in the thrust stalled at {done:g} T_max")
+
+    _, result = continue_in(
+        solve, solution.initial_costates, 1.0, fraction, step, min_step, what="the thrust (T_max)"
+    )
+    planned = dataclasses.replace(solution, thrust_fraction=fraction)
     margin = from_shooting(
         planned.problem,
         result,
