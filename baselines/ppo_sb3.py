@@ -57,8 +57,9 @@ the SB3 model and the reward scaler's statistics to ``--out`` (default under ``.
 ignores). ``--resume DIR --updates N`` goes on with a run that ended (its updates, its wall-time
 limit): the model (weights, log std, Adam's state), the reward scaler, the curve and the recipe
 come from ``DIR`` (the recipe from its ``card.json``: options given beside ``--resume`` other than
-``--updates``, ``--max-wall-s``, ``--checkpoint-every`` and ``--timings`` are refused), update
-numbers and checkpoints go on from where it stopped, and the card records each leg. A resumed
+``--updates``, ``--max-wall-s``, ``--checkpoint-every`` and ``--timings`` are refused; the run's
+``--checkpoint-every`` holds unless another is given), update numbers and checkpoints go on from
+where it stopped, and the card records each leg. A resumed
 run is not the run that would have gone on uninterrupted (the environments and SB3 are re-seeded
 with ``seed + updates so far``, and the rollout under way when a wall-time limit struck is lost),
 but the same resume command gives the same result. Every checkpoint also saves the run's
@@ -521,7 +522,10 @@ def resume_recipe(args, parser: argparse.ArgumentParser) -> dict:
         )
     card = json.loads((run / "card.json").read_text())
     for name, value in card["recipe"].items():
-        if name not in CONTINUATION_OPTIONS:
+        # A resumed leg checkpoints as the run did unless told otherwise: not writing any would
+        # lose the leg's checkpoints to choose from.
+        inherited = name == "checkpoint_every" and getattr(args, name) == defaults[name]
+        if name not in CONTINUATION_OPTIONS or inherited:
             setattr(args, name, value)
     args.out = run
     leg = {

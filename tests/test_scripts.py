@@ -490,6 +490,11 @@ def test_a_run_stopped_by_an_error_goes_on_from_its_last_checkpoint(
     assert [
         leg["updates"] for leg in json.loads((copy / "card.json").read_text())["earlier_legs"]
     ] == [3, 4]
+    # Resumed without --checkpoint-every, a leg checkpoints as the run last did (every update).
+    with contextlib.redirect_stdout(io.StringIO()):
+        ppo.main(["--resume", str(copy), "--updates", "1"])
+    assert (copy / "checkpoints" / "update_00006.npz").is_file()
+    assert json.loads((copy / "card.json").read_text())["recipe"]["checkpoint_every"] == 1
 
 
 def test_learning_curves_summarise_and_plot_the_runs(ppo_quick_run, tmp_path, capsys):
