@@ -341,17 +341,18 @@ def test_ppo_sb3_trains_in_zero_order_hold_at_the_interval_given(tmp_path, capsy
     assert card["nominal"]["control_mode"] == "integrated"
 
 
-def test_ppo_training_errors_wrap_the_lanes_or_are_refused_with_the_reason():
+def ppo_training_wrappers(*argv):
+    """``ppo_sb3.uncertainty_wrappers`` of the recipe options ``argv`` on 67P."""
     ppo = load_script(ROOT / "baselines" / "ppo_sb3.py")
     parser = argparse.ArgumentParser()
     ppo.add_recipe_arguments(parser)
     parser.add_argument("--env", default="SpaceGC/67P-v0")
+    return ppo.uncertainty_wrappers(parser.parse_args(list(argv)))
 
-    def wrappers(*argv):
-        return ppo.uncertainty_wrappers(parser.parse_args(list(argv)))
 
+def test_ppo_training_errors_wrap_the_lanes_or_are_refused_with_the_reason():
     # In the protocol's kind order, whatever the order given.
-    chosen = wrappers(
+    chosen = ppo_training_wrappers(
         "--initial-conditions",
         "IC",
         "--control-mode",
@@ -369,11 +370,11 @@ def test_ppo_training_errors_wrap_the_lanes_or_are_refused_with_the_reason():
         "OrbitDeterminationPreset",
         "ThrustExecutionPreset",
     ]
-    assert wrappers() == []
+    assert ppo_training_wrappers() == []
     with pytest.raises(SystemExit, match="OD needs --control-mode zoh"):
-        wrappers("--training-errors", "OD")
+        ppo_training_wrappers("--training-errors", "OD")
     with pytest.raises(SystemExit, match=r"per step of 60 s .* --action-interval-s 60"):
-        wrappers("--training-errors", "ZOH")
+        ppo_training_wrappers("--training-errors", "ZOH")
 
 
 @pytest.mark.parametrize(
@@ -398,25 +399,17 @@ def test_ppo_training_errors_wrap_the_lanes_or_are_refused_with_the_reason():
 def test_ppo_error_scale_curricula_scale_their_preset_and_need_it(
     kind_argv, option, scaled_fields, kept_fields, missing
 ):
-    ppo = load_script(ROOT / "baselines" / "ppo_sb3.py")
-    parser = argparse.ArgumentParser()
-    ppo.add_recipe_arguments(parser)
-    parser.add_argument("--env", default="SpaceGC/67P-v0")
-
-    def wrappers(*argv):
-        return ppo.uncertainty_wrappers(parser.parse_args(list(argv)))
-
-    (scaled,) = wrappers(*kind_argv, option, "0.2")
-    (preset,) = wrappers(*kind_argv)
+    (scaled,) = ppo_training_wrappers(*kind_argv, option, "0.2")
+    (preset,) = ppo_training_wrappers(*kind_argv)
     for name in scaled_fields:
         assert getattr(preset.__self__, name) > 0
         assert getattr(scaled.__self__, name) == pytest.approx(0.2 * getattr(preset.__self__, name))
     for name in kept_fields:
         assert getattr(scaled.__self__, name) == getattr(preset.__self__, name)
     with pytest.raises(SystemExit, match=missing):
-        wrappers(option, "0.5")
+        ppo_training_wrappers(option, "0.5")
     with pytest.raises(SystemExit, match=f"{option} must be a positive number, got -1"):
-        wrappers(*kind_argv, option, "-1")
+        ppo_training_wrappers(*kind_argv, option, "-1")
 
 
 def test_a_run_resumed_goes_on_from_where_it_stopped(ppo_quick_run, tmp_path):
