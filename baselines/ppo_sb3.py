@@ -583,8 +583,8 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
         default=1.0,
         metavar="F",
         help="with --training-errors OD: train on the OD preset's position and velocity errors "
-        "times F (a curriculum: 67P's shipped network loses every landing to 0.1 m/s velocity "
-        "errors and 19 of 20 to 0.02 m/s; the protocol always flies the preset's own)",
+        "times F (a curriculum: 67P's shipped network lands a median 2.4 / 6.0 / 26 / 52 m off "
+        "at F = 0 / 0.1 / 0.5 / 1, c_r 5 m; the protocol always flies the preset's own)",
     )
     parser.add_argument(
         "--ic-error-scale",
@@ -592,9 +592,9 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
         default=1.0,
         metavar="F",
         help="with --initial-conditions IC: train from the IC preset's box times F (position, "
-        "velocity and mass errors; a curriculum: 67P's shipped network lands a median 2.6 / 3.5 "
-        "/ 5.7 / 12.1 m off at F = 0.1 / 0.25 / 0.5 / 1, c_r 5 m; the protocol always flies the "
-        "preset's own)",
+        "velocity and mass errors; a curriculum: 67P's network shipped until session 17 landed "
+        "a median 2.6 / 3.5 / 5.7 / 12.1 m off at F = 0.1 / 0.25 / 0.5 / 1, c_r 5 m, and the one "
+        "trained through F = 0.5, 0.75, 1 ships; the protocol always flies the preset's own)",
     )
     parser.add_argument(
         "--log-std-init", type=float, default=math.log(0.1), help="initial log std (paper: ln 0.1)"
