@@ -59,10 +59,10 @@ limit): the model (weights, log std, Adam's state), the reward scaler, the curve
 come from ``DIR`` (the recipe from its ``card.json``: options given beside ``--resume`` other than
 ``--updates``, ``--max-wall-s``, ``--checkpoint-every`` and ``--timings`` are refused; the run's
 ``--checkpoint-every`` holds unless another is given), update numbers and checkpoints go on from
-where it stopped, and the card records each leg. A resumed
-run is not the run that would have gone on uninterrupted (the environments and SB3 are re-seeded
-with ``seed + updates so far``, and the rollout under way when a wall-time limit struck is lost),
-but the same resume command gives the same result. Every checkpoint also saves the run's
+where it stopped, and the card records each leg. A resumed run is not the run that would have
+gone on uninterrupted (the environments and SB3 are re-seeded with ``seed + updates so far``, and
+the rollout under way when a wall-time limit struck is lost), but the same resume command gives
+the same result. Every checkpoint also saves the run's
 resumable state, so a run stopped from outside or by an error goes on from its last checkpoint.
 """
 
