@@ -24,6 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
+# The return axis is linear within +-this of zero and logarithmic beyond, when returns reach
+# ten times further.
+RETURN_LINEAR_THRESHOLD = 100.0
+
 
 def read_curve(run: Path) -> list[dict]:
     path = run / "curve.json" if run.is_dir() else run
@@ -94,11 +98,13 @@ def plot(runs, curves, out: Path, title: str, window: int, labels=None) -> None:
     labels = labels or [""] * len(runs)
     fig, (ax_return, ax_converged) = plt.subplots(1, 2, figsize=(11, 4))
     groups = list(dict.fromkeys(labels))
+    returns_drawn: list[list[np.ndarray]] = []
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for g, group in enumerate(groups):
         members = [(r, c) for r, c, lab in zip(runs, curves, labels, strict=True) if lab == group]
         colour = colours[g % len(colours)] if len(groups) > 1 else None
         returns, rates = [], []
+        returns_drawn.append(returns)
         for run, curve in members:
             samples = column(curve, "samples") / 1e6
             returns.append(column(curve, "mean_return_last_100"))
@@ -113,7 +119,12 @@ def plot(runs, curves, out: Path, title: str, window: int, labels=None) -> None:
             bold = {"lw": 1.8, "color": colour or "k"}
             ax_return.plot(samples, median_across(returns), label=name, **bold)
             ax_converged.plot(samples, median_across(rates), label=name, **bold)
-    ax_return.set_yscale("symlog", linthresh=100.0)
+    # Returns spanning orders of magnitude (escapes next to landings) need a log-like axis; a
+    # symlog axis over returns that all lie inside its linear part gets only its limits as ticks.
+    drawn = [r for group in returns_drawn for r in group if np.isfinite(r).any()]
+    span = max((float(np.nanmax(np.abs(r))) for r in drawn), default=0.0)
+    if span > 10 * RETURN_LINEAR_THRESHOLD:
+        ax_return.set_yscale("symlog", linthresh=RETURN_LINEAR_THRESHOLD)
     ax_return.set_ylabel("mean return of the last 100 episodes")
     ax_converged.set_ylabel(f"training episodes converged, %\n(mean of {window} updates)")
     ax_converged.set_ylim(-2, 102)
