@@ -84,6 +84,7 @@ from spacegc_envs.evaluation.policies import GCNetPolicy
 from spacegc_envs.evaluation.protocol import CURRENT_PROTOCOL, TRAINING_SEED_LIMIT
 from spacegc_envs.evaluation.runner import evaluate
 from spacegc_envs.expert.bgoe import ic_box, torch_dataset
+from spacegc_envs.expert.continuation import ContinuationStalled, continue_in
 from spacegc_envs.expert.shooting import Shooter
 from spacegc_envs.expert.solutions import propagate_solution
 from spacegc_envs.gcnet import load_gcnet, save_gcnet
@@ -136,23 +137,31 @@ def solve_from(
     continued from the start's alongside the state."""
     x_a, lam, tf = start
     fixed = time_to_go is not None
-    guess = lam / shooter.scale if fixed else np.append(lam / shooter.scale, tf)
-    s, step, result = 0.0, 1.0, None
-    while s < 1.0:
-        trial = min(1.0, s + step)
+
+    def solve(trial, guess):  # guess: (costates, duration) of the last extremal solved
+        costates, duration = guess
         shooter.x0 = x_a + trial * (state - x_a)
-        duration = tf + trial * (time_to_go - tf) if fixed else None
-        r = shooter.solve(guess, epsilon, tf=duration, tol=1e-9, maxfev=60)
-        if r.success and r.tf > 0:
-            s, result = trial, r
-            guess = r.costates0 / shooter.scale
-            if not fixed:
-                guess = np.append(guess, r.tf)
-            step *= 2.0
-        else:
-            step /= 2.0
-            if step < min_step:
-                return None
+        unknowns = costates / shooter.scale
+        if not fixed:
+            unknowns = np.append(unknowns, duration)
+        fixed_tf = tf + trial * (time_to_go - tf) if fixed else None
+        return shooter.solve(unknowns, epsilon, tf=fixed_tf, tol=1e-9, maxfev=60)
+
+    try:
+        _, result = continue_in(
+            solve,
+            (lam, tf),
+            0.0,
+            1.0,
+            1.0,
+            min_step,
+            growth=2.0,
+            what="the start state",
+            accepted=lambda r: r.success and r.tf > 0,
+            next_guess=lambda r: (r.costates0, r.tf),
+        )
+    except ContinuationStalled:
+        return None
     return result
 
 
