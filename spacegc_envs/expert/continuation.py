@@ -2,9 +2,10 @@
 
 A variant of a solved problem (another initial mass, a weaker engine, an aim point inside the
 event sphere) is reached by walking one scalar of the problem from the solved value to the
-wanted one, each shooting solve started from the last one's costates. Each caller keeps its own
-schedule (first step, growth after a success, smallest step) because the BGOE datasets made
-through them are reproduced bit for bit.
+wanted one, each shooting solve started from the last one's costates; expert relabelling
+(``baselines/dagger.py``) walks the start state from a known extremal point to a visited one the
+same way. Each caller keeps its own schedule (first step, growth after a success, smallest step)
+because the BGOE datasets and relabelled examples made through them are reproduced bit for bit.
 """
 
 from __future__ import annotations
